@@ -35,7 +35,7 @@ use hilbo_core::optimizer::{OptimizerState, Proposal};
 use crate::clock::Speed;
 use crate::config::{ConfigError, ExperimentConfig};
 use crate::device::{DeviceError, DeviceLink, DeviceTarget};
-use crate::engine::{Action, Engine, EngineError, Event, Phase, Summary};
+use crate::engine::{Action, Engine, EngineError, Event, OperatorCommand, Phase, Summary};
 use crate::journal::{
     AlarmRow, BreathRow, BreathVerdict, DecisionRow, DeviceCommandRow, EvaluationRow, Journal,
     JournalError, ProposalRow, SessionMeta,
@@ -75,6 +75,40 @@ pub enum RunError {
 pub trait BackgroundProposer {
     /// The proposal for `state`, or `None` if it cannot be computed.
     fn propose(&mut self, state: &OptimizerState) -> Option<Proposal>;
+}
+
+/// What a session shows and takes from outside the engine: progress lines,
+/// the dashboard. All methods have defaults, so an implementation overrides
+/// only what it needs.
+pub trait SessionHooks {
+    /// Called after every event with the engine after handling it and the
+    /// actions it produced. `live` is `false` for events replayed from the
+    /// journal on `--resume` (their effects were shown before the crash).
+    fn observe(&mut self, engine: &Engine, event: &Event, actions: &[Action], live: bool) {
+        let _ = (engine, event, actions, live);
+    }
+
+    /// An operator command to apply now, if any. Polled between events and
+    /// while the runner waits on the wall clock; the command becomes an
+    /// [`Event::Command`] at the current session time and is journaled like
+    /// every other event.
+    fn poll_command(&mut self) -> Option<OperatorCommand> {
+        None
+    }
+}
+
+/// Hooks that do nothing.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct NoHooks;
+
+impl SessionHooks for NoHooks {}
+
+impl<F: FnMut(&Engine, &Event, &[Action])> SessionHooks for F {
+    fn observe(&mut self, engine: &Engine, event: &Event, actions: &[Action], live: bool) {
+        if live {
+            self(engine, event, actions)
+        }
+    }
 }
 
 /// Options of [`run_virtual`].
@@ -232,9 +266,9 @@ impl Loop<'_> {
     }
 }
 
-/// Run a session on the virtual subject. `observer` sees every event with
-/// the engine after handling it and the actions it produced (progress lines,
-/// the dashboard).
+/// Run a session on the virtual subject. `hooks` see every event with the
+/// engine after handling it and the actions it produced (progress lines, the
+/// dashboard), and may inject operator commands.
 ///
 /// # Errors
 /// [`RunError`] for a bad config, a journal, device or resume failure.
@@ -242,7 +276,7 @@ pub fn run_virtual(
     config: ExperimentConfig,
     options: &RunOptions,
     proposer: Option<&mut dyn BackgroundProposer>,
-    observer: &mut dyn FnMut(&Engine, &Event, &[Action]),
+    hooks: &mut dyn SessionHooks,
 ) -> Result<Summary, RunError> {
     let (config, journal, replay) = match (&options.journal, options.resume) {
         (Some(path), true) => {
@@ -302,6 +336,7 @@ pub fn run_virtual(
         }
         let actions = lp.engine.handle(ev);
         lp.apply(now, i as u64 + 1, &actions, false)?;
+        hooks.observe(&lp.engine, ev, &actions, false);
         if let Event::BackgroundProposal { .. } = ev {
             lp.pending = None;
         }
@@ -319,6 +354,11 @@ pub fn run_virtual(
         let event = if first {
             first = false;
             Event::Start { time_s: 0.0 }
+        } else if let Some(command) = hooks.poll_command() {
+            Event::Command {
+                time_s: now,
+                command,
+            }
         } else if !lp.follow_ups.is_empty() {
             lp.follow_ups.remove(0)
         } else {
@@ -351,20 +391,27 @@ pub fn run_virtual(
         if let Some(t) = event.time_s() {
             now = now.max(t);
         }
-        if let Some(d) = options.speed.wall_for(now - t0) {
-            let target = wall0 + d;
-            let here = Instant::now();
-            if target > here {
-                std::thread::sleep(target - here);
+        let event = match pace(options.speed, wall0, now - t0, hooks) {
+            // A command arrived while waiting: it happens at the session
+            // time the wall clock has reached, and the event waited for
+            // comes after it.
+            Some((command, waited_s)) => {
+                lp.follow_ups.insert(0, event);
+                now = now.max(t0 + waited_s);
+                Event::Command {
+                    time_s: now,
+                    command,
+                }
             }
-        }
+            None => event,
+        };
         let seq = match lp.journal.as_mut() {
             Some(j) => j.append_event(now, event.kind(), &event)?,
             None => 0,
         };
         let actions = lp.engine.handle(&event);
         lp.apply(now, seq, &actions, true)?;
-        observer(&lp.engine, &event, &actions);
+        hooks.observe(&lp.engine, &event, &actions, true);
     }
     let summary = lp
         .engine
@@ -378,6 +425,31 @@ pub fn run_virtual(
         j.close()?;
     }
     Ok(summary)
+}
+
+/// Wait on the wall clock until session time `session_s` (since `wall0`),
+/// in slices short enough that an operator command is taken within 50 ms.
+/// Returns the command and the session time (since `wall0`) it arrived at.
+fn pace(
+    speed: Speed,
+    wall0: Instant,
+    session_s: f64,
+    hooks: &mut dyn SessionHooks,
+) -> Option<(OperatorCommand, f64)> {
+    let target = wall0 + speed.wall_for(session_s)?;
+    loop {
+        let here = Instant::now();
+        if target <= here {
+            return None;
+        }
+        std::thread::sleep((target - here).min(std::time::Duration::from_millis(50)));
+        if let Some(c) = hooks.poll_command() {
+            let reached = speed
+                .session_for(Instant::now() - wall0)
+                .unwrap_or(session_s);
+            return Some((c, reached.min(session_s)));
+        }
+    }
 }
 
 impl Loop<'_> {
