@@ -1,26 +1,66 @@
-//! Engine speed: one breath through the engine (power, UKF estimate,
-//! stopping decision against the incumbent), and the next setting after a
-//! stop (tell + MAP ask) at n = 60 observations, d = 6.
+//! Engine speed, against the targets of the session runner:
+//!
+//! - one breath through the engine (breath filter, power, UKF estimate,
+//!   stopping decision against the incumbent) <= 50 µs;
+//! - the next setting available <= 100 ms after a stop (tell the estimate,
+//!   MAP fit and ask) at n = 60 observations, d = 6.
+//!
+//! Setup is outside the timed part: each engine is brought to the wanted
+//! state once, then cloned per iteration (`iter_batched`). The n = 60 engine
+//! gets its 59 observations from a 59-point exploration design of two
+//! breaths each (no GP fit during exploration), so the setup costs one MAP
+//! fit, not a session.
 //!
 //! `cargo bench -p hilbo-lab --bench engine`
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 
-use hilbo_core::optimizer::{Optimizer, OptimizerParams};
-use hilbo_lab::config::{ExperimentConfig, ExplorationSpec};
-use hilbo_lab::device::default_space;
-use hilbo_lab::engine::{Engine, Event, Phase};
+use hilbo_lab::config::{EstimatorSpec, ExperimentConfig, ExplorationSpec, StoppingSpec};
+use hilbo_lab::engine::{Action, Engine, Event, Phase};
 use hilbo_lab::virtual_source::{VirtualBreaths, VirtualConfig};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
-/// An engine in the optimisation phase, mid-evaluation, and the breaths to
-/// come.
-fn engine_in_optimisation() -> (Engine, Vec<Event>) {
+fn breath_event(stream: &mut VirtualBreaths) -> Event {
+    let b = stream.next_breath();
+    Event::Breath {
+        time_s: b.time_s,
+        vo2_ml_min: b.vo2_ml_min,
+        vco2_ml_min: b.vco2_ml_min,
+    }
+}
+
+/// Drive `engine` with the virtual subject until `until` holds; returns the
+/// next breath (not yet handled).
+fn drive_until(
+    engine: &mut Engine,
+    stream: &mut VirtualBreaths,
+    mut until: impl FnMut(&Engine) -> bool,
+) -> Event {
+    engine.handle(&Event::Start { time_s: 0.0 });
+    loop {
+        let ev = breath_event(stream);
+        if until(engine) {
+            return ev;
+        }
+        let t = ev.time_s().unwrap_or(0.0);
+        for a in engine.handle(&ev) {
+            if let Action::SetDevice { command } = a {
+                stream.set_device(t, &command);
+            }
+        }
+        assert!(
+            engine.phase() != Phase::Done,
+            "the bench session ended early"
+        );
+    }
+}
+
+/// An engine mid-evaluation in the optimisation phase (Gittins, N = 45, no
+/// stop possible before breath 45) and its next breath.
+fn engine_mid_evaluation() -> (Engine, Event) {
     let config = ExperimentConfig {
         exploration: ExplorationSpec::Count(4),
-        max_breaths: 200,
-        min_breaths: 200,
+        max_breaths: 45,
+        min_breaths: 45,
         max_seconds: 1800.0,
         break_min: 0.0,
         budget_min: 600.0,
@@ -30,77 +70,117 @@ fn engine_in_optimisation() -> (Engine, Vec<Event>) {
     .expect("valid bench config");
     let mut stream = VirtualBreaths::new(VirtualConfig::new(3), config.space()).expect("subject");
     let mut engine = Engine::new(config).expect("engine");
-    engine.handle(&Event::Start { time_s: 0.0 });
-    let mut pending = Vec::new();
-    loop {
-        let b = stream.next_breath();
-        let ev = Event::Breath {
-            time_s: b.time_s,
-            vo2_ml_min: b.vo2_ml_min,
-            vco2_ml_min: b.vco2_ml_min,
-        };
-        if engine.phase() == Phase::Optimisation {
-            pending.push(ev);
-            if pending.len() >= 150 {
-                break;
-            }
-        } else {
-            engine.handle(&ev);
-        }
+    let next = drive_until(&mut engine, &mut stream, |e| {
+        let s = e.snapshot();
+        s.phase == Phase::Optimisation && s.current.is_some_and(|c| c.estimates.len() >= 10)
+    });
+    (engine, next)
+}
+
+/// The 59-point session of the n = 60 cases.
+fn config_n60() -> hilbo_lab::config::CheckedExperiment {
+    ExperimentConfig {
+        exploration: ExplorationSpec::Count(59),
+        max_breaths: 4,
+        min_breaths: 4,
+        stopping: StoppingSpec {
+            adaptive_window: 2,
+            ..StoppingSpec::default()
+        },
+        max_seconds: 1800.0,
+        break_min: 0.0,
+        budget_min: 600.0,
+        estimator: EstimatorSpec {
+            tune: false,
+            ..EstimatorSpec::default()
+        },
+        ..ExperimentConfig::default()
     }
-    // Warm the evaluation with a few breaths.
-    for ev in pending.drain(..5) {
-        engine.handle(&ev);
-    }
-    (engine, pending)
+    .check()
+    .expect("valid bench config")
+}
+
+/// An engine at the last breath of its 59th (last) exploration point, and
+/// that breath: handling it tells the 59th observation and makes the first
+/// proposal, a cold MAP fit.
+fn engine_before_first_proposal_n59() -> (Engine, Event) {
+    let config = config_n60();
+    let mut stream = VirtualBreaths::new(VirtualConfig::new(5), config.space()).expect("subject");
+    let mut engine = Engine::new(config).expect("engine");
+    let next = drive_until(&mut engine, &mut stream, |e| {
+        let s = e.snapshot();
+        s.phase == Phase::Exploration
+            && s.current
+                .is_some_and(|c| c.index == 58 && c.estimates.len() == 3)
+    });
+    (engine, next)
+}
+
+/// An engine with 59 observations, at the last breath of an optimisation
+/// evaluation (the one that stops it), and that breath: handling it tells
+/// the 60th observation and makes the next proposal, a warm MAP refit.
+fn engine_before_stop_n60() -> (Engine, Event) {
+    let config = config_n60();
+    let mut stream = VirtualBreaths::new(VirtualConfig::new(5), config.space()).expect("subject");
+    let mut engine = Engine::new(config).expect("engine");
+    let next = drive_until(&mut engine, &mut stream, |e| {
+        let s = e.snapshot();
+        s.phase == Phase::Optimisation && s.current.is_some_and(|c| c.estimates.len() == 3)
+    });
+    // Check that the breath stops the evaluation and proposes with n = 60.
+    let actions = engine.clone().handle(&next);
+    assert!(
+        actions
+            .iter()
+            .any(|a| matches!(a, Action::ProposalMade { .. })),
+        "the breath must stop the evaluation and make a proposal"
+    );
+    let told = engine
+        .snapshot()
+        .evaluations
+        .iter()
+        .filter(|e| e.told)
+        .count();
+    assert_eq!(told, 59, "59 observations before the stop");
+    (engine, next)
+}
+
+/// Time `engine.handle(breath)` on a fresh clone per iteration (the clone
+/// and the drop outside the timed part).
+fn bench_handle(c: &mut Criterion, name: &str, engine: &Engine, breath: &Event) {
+    c.bench_function(name, |b| {
+        b.iter_batched(
+            || engine.clone(),
+            |mut e| {
+                let actions = e.handle(breath);
+                (e, actions)
+            },
+            BatchSize::SmallInput,
+        )
+    });
 }
 
 fn bench(c: &mut Criterion) {
-    c.bench_function("engine: one breath (power, UKF, Gittins decision)", |b| {
-        b.iter_custom(|iters| {
-            let mut total = std::time::Duration::ZERO;
-            let mut done = 0;
-            while done < iters {
-                // Setup (exploration, first proposal) outside the timed part.
-                let (mut engine, breaths) = engine_in_optimisation();
-                for ev in breaths.iter().take((iters - done) as usize) {
-                    let t = std::time::Instant::now();
-                    std::hint::black_box(engine.handle(ev));
-                    total += t.elapsed();
-                    done += 1;
-                }
-            }
-            total
-        })
-    });
-    // Tell + MAP ask at n = 60, d = 6.
-    let space = default_space();
-    let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let mut opt = Optimizer::new(
-        space.clone(),
-        OptimizerParams::default().check().expect("ok"),
+    let (engine, breath) = engine_mid_evaluation();
+    bench_handle(
+        c,
+        "engine: one breath (filter, power, UKF, Gittins decision)",
+        &engine,
+        &breath,
     );
-    for _ in 0..59 {
-        let u: Vec<f64> = (0..6).map(|_| rng.random()).collect();
-        let x = space.from_unit(&u).expect("in cube");
-        let y =
-            300.0 + 40.0 * (u[0] - 0.4).powi(2) + 30.0 * (u[3] - 0.6).powi(2) + rng.random::<f64>();
-        opt.tell(&x, y, 25.0).expect("tell");
-    }
-    let _ = opt.ask().expect("warm fit");
-    let next_x = space.from_unit(&[0.3; 6]).expect("in cube");
-    c.bench_function(
-        "engine: next setting after a stop (tell + MAP ask), n = 60, d = 6",
-        |b| {
-            b.iter_batched(
-                || Optimizer::from_state(opt.state()).expect("restore"),
-                |mut o| {
-                    o.tell(&next_x, 310.0, 20.0).expect("tell");
-                    o.ask().expect("ask")
-                },
-                BatchSize::LargeInput,
-            )
-        },
+    let (engine, breath) = engine_before_first_proposal_n59();
+    bench_handle(
+        c,
+        "engine: end of exploration and first setting (tell + cold MAP fit + ask), n = 59, d = 6",
+        &engine,
+        &breath,
+    );
+    let (engine, breath) = engine_before_stop_n60();
+    bench_handle(
+        c,
+        "engine: stop and next setting (tell + warm MAP refit + ask), n = 60, d = 6",
+        &engine,
+        &breath,
     );
 }
 

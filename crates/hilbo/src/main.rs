@@ -24,6 +24,10 @@ struct Cli {
 enum Command {
     /// Run a live session (default: the built-in virtual subject).
     Run(cmd::run::Args),
+    /// A session journal's evaluations, proposals and summary (table, JSON, CSV).
+    Export(cmd::export::Args),
+    /// Re-run a journal's stopping decisions, or what-if with another rule.
+    Replay(cmd::replay::Args),
     /// Propose the next setting from a history of evaluations.
     Suggest(cmd::suggest::Args),
     /// Gaussian-process posterior and log marginal likelihood.
@@ -48,6 +52,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(a) => cmd::run::run(a),
+        Command::Export(a) => cmd::export::run(a),
+        Command::Replay(a) => cmd::replay::run(a),
         Command::Suggest(a) => cmd::suggest::run(a),
         Command::Posterior(a) => cmd::posterior::run(a),
         Command::Estimate(a) => cmd::estimate::run(a),

@@ -65,7 +65,8 @@ use hilbo_core::estimate::{
 };
 use hilbo_core::optimizer::{Incumbent, Optimizer, OptimizerParams, OptimizerState, Proposal};
 use hilbo_core::stopping::{
-    CheckedRuleConfig, ExplorationTraces, GittinsCache, StopReason, StoppingRule,
+    CheckedRuleConfig, Decision, ExplorationTraces, FixedWindow, GittinsCache, GittinsRule,
+    SigmaOffset, StopReason, StoppingError, StoppingRule,
 };
 
 use crate::config::{CheckedExperiment, Condition};
@@ -313,15 +314,148 @@ pub struct EvaluationRecord {
     pub told: bool,
 }
 
-/// A result of the validation phase.
+/// A result of the validation phase: one condition measured for
+/// `validation.duration_s` (thesis 4.2).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ValidationResult {
     /// The condition.
     pub condition: Condition,
+    /// `OPT`, `OFF`, `FIX` (`FIX 2`, ... when there are several fixed
+    /// settings): the names of Table 4.2.
+    #[serde(default)]
+    pub label: String,
+    /// Position in the measured (seeded random) order, 0-based.
+    #[serde(default)]
+    pub order: usize,
     /// The setting measured (`None`: zero assistance).
     pub setting: Option<Vec<f64>>,
-    /// Its estimate.
+    /// Start of its measurement (s, session time).
+    #[serde(default)]
+    pub start_s: f64,
+    /// End (s).
+    #[serde(default)]
+    pub end_s: f64,
+    /// Accepted breaths used.
+    #[serde(default)]
+    pub breaths: usize,
+    /// `duration` when measured for the full duration; otherwise why it
+    /// ended (`stopped`, `skipped`).
+    #[serde(default)]
+    pub reason: String,
+    /// Its estimate (the UKF's steady-state cost at the end).
     pub estimate: Option<Estimate>,
+    /// The same with a 95 % interval.
+    #[serde(default)]
+    pub cost: Option<CostInterval>,
+}
+
+/// A reduction of the validation table: `100 (1 - cost(condition) /
+/// cost(against))` in percent, with a delta-method interval (see
+/// [`validation_reductions`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ValidationReduction {
+    /// The condition (`OPT`, `FIX`, ...).
+    pub condition: String,
+    /// What it is compared against (`OFF`, `FIX`, ...).
+    pub against: String,
+    /// The reduction (%); positive: `condition` costs less.
+    pub reduction_pct: f64,
+    /// Its standard deviation (%, delta method).
+    pub sd_pct: f64,
+    /// `reduction_pct - 1.96 sd_pct`.
+    pub lower95_pct: f64,
+    /// `reduction_pct + 1.96 sd_pct`.
+    pub upper95_pct: f64,
+}
+
+/// The reductions of Table 4.2 from the validation results: every measured
+/// condition against every zero-assistance (`OFF`) condition (OPT vs OFF,
+/// FIX vs OFF), then the best setting against every fixed one (OPT vs FIX).
+///
+/// With `a ~ N(mu_a, s_a^2)` the condition's cost and `b ~ N(mu_b, s_b^2)`
+/// the reference's, taken as independent (separate breaths; the estimator
+/// only borrows the previous level as its start value, eq 2.1), the
+/// reduction `r = 100 (1 - a / b)` has, to first order (delta method),
+///
+/// ```text
+/// r  ≈ 100 (1 - mu_a / mu_b)
+/// sd ≈ (100 / mu_b) sqrt(s_a^2 + (mu_a / mu_b)^2 s_b^2)
+/// ```
+///
+/// Conditions without an estimate, and references whose mean is not
+/// positive, are left out.
+pub fn validation_reductions(results: &[ValidationResult]) -> Vec<ValidationReduction> {
+    let pair = |a: &ValidationResult, b: &ValidationResult| -> Option<ValidationReduction> {
+        let (ea, eb) = (a.estimate?, b.estimate?);
+        let (ma, mb) = (ea.mean(), eb.mean());
+        if mb <= 0.0 {
+            return None;
+        }
+        let q = ma / mb;
+        let r = 100.0 * (1.0 - q);
+        let sd = 100.0 / mb * (ea.variance() + q * q * eb.variance()).sqrt();
+        Some(ValidationReduction {
+            condition: a.label.clone(),
+            against: b.label.clone(),
+            reduction_pct: r,
+            sd_pct: sd,
+            lower95_pct: r - 1.96 * sd,
+            upper95_pct: r + 1.96 * sd,
+        })
+    };
+    let mut sorted: Vec<&ValidationResult> = results.iter().collect();
+    sorted.sort_by_key(|v| match v.condition {
+        Condition::Best => 0,
+        Condition::Fixed(_) => 1,
+        Condition::Zero => 2,
+    });
+    let mut out = Vec::new();
+    for b in sorted.iter().filter(|v| v.condition == Condition::Zero) {
+        for a in sorted.iter().filter(|v| v.condition != Condition::Zero) {
+            out.extend(pair(a, b));
+        }
+    }
+    for b in sorted
+        .iter()
+        .filter(|v| matches!(v.condition, Condition::Fixed(_)))
+    {
+        for a in sorted.iter().filter(|v| v.condition == Condition::Best) {
+            out.extend(pair(a, b));
+        }
+    }
+    out
+}
+
+/// The Table 4.2 names of checked validation conditions: `OPT`, `OFF`,
+/// `FIX` (numbered `FIX 1`, `FIX 2`, ... when there are several; repeated
+/// `OPT` or `OFF` are numbered the same way).
+pub fn validation_labels(conditions: &[Condition]) -> Vec<String> {
+    let base = |c: &Condition| match c {
+        Condition::Best => "OPT",
+        Condition::Zero => "OFF",
+        Condition::Fixed(_) => "FIX",
+    };
+    let mut seen = std::collections::BTreeMap::<&str, usize>::new();
+    let totals = conditions.iter().fold(
+        std::collections::BTreeMap::<&str, usize>::new(),
+        |mut m, c| {
+            *m.entry(base(c)).or_default() += 1;
+            m
+        },
+    );
+    conditions
+        .iter()
+        .map(|c| {
+            let b = base(c);
+            let k = seen.entry(b).or_default();
+            *k += 1;
+            if totals.get(b).copied().unwrap_or(0) > 1 {
+                format!("{b} {k}")
+            } else {
+                b.to_string()
+            }
+        })
+        .collect()
 }
 
 /// A cost with a 95 % interval.
@@ -387,8 +521,13 @@ pub struct Summary {
     pub malformed: usize,
     /// Alarms raised.
     pub alarms: usize,
-    /// Validation results (empty without a validation phase).
+    /// Validation results in the measured order (empty without a
+    /// validation phase).
     pub validation: Vec<ValidationResult>,
+    /// The reductions OPT vs OFF, FIX vs OFF, OPT vs FIX of the validation
+    /// results ([`validation_reductions`]).
+    #[serde(default)]
+    pub validation_reductions: Vec<ValidationReduction>,
 }
 
 /// What the engine asks the world to do.
@@ -534,18 +673,75 @@ pub enum EngineError {
     Optimizer(#[from] hilbo_core::optimizer::OptimizerError),
 }
 
-/// The session engine.
+/// One of the three stopping rules, by value (so the engine is `Clone`).
+#[derive(Debug, Clone)]
+pub(crate) enum AnyRule {
+    /// Fixed window.
+    Fixed(FixedWindow),
+    /// Sigma-offset.
+    Offset(SigmaOffset),
+    /// Gittins index.
+    Gittins(GittinsRule),
+}
+
+impl AnyRule {
+    /// Build the rule of `config` (a Gittins table from `cache`).
+    pub(crate) fn build(
+        config: &CheckedRuleConfig,
+        cache: &GittinsCache,
+    ) -> Result<Self, StoppingError> {
+        Ok(match config {
+            CheckedRuleConfig::Fixed(p) => AnyRule::Fixed(FixedWindow::new(p)),
+            CheckedRuleConfig::SigmaOffset(p) => AnyRule::Offset(SigmaOffset::new(p)),
+            CheckedRuleConfig::Gittins(p) => AnyRule::Gittins(GittinsRule::new(p, cache)?),
+        })
+    }
+
+    fn inner(&mut self) -> &mut dyn StoppingRule {
+        match self {
+            AnyRule::Fixed(r) => r,
+            AnyRule::Offset(r) => r,
+            AnyRule::Gittins(r) => r,
+        }
+    }
+}
+
+impl StoppingRule for AnyRule {
+    fn start_evaluation(&mut self) {
+        self.inner().start_evaluation();
+    }
+    fn decide(
+        &mut self,
+        step: usize,
+        current: &Estimate,
+        incumbent: &Estimate,
+    ) -> Result<Decision, StoppingError> {
+        self.inner().decide(step, current, incumbent)
+    }
+    fn max_measurements(&self) -> usize {
+        match self {
+            AnyRule::Fixed(r) => r.max_measurements(),
+            AnyRule::Offset(r) => r.max_measurements(),
+            AnyRule::Gittins(r) => r.max_measurements(),
+        }
+    }
+}
+
+/// The session engine. `Clone` copies the whole state (the Gittins table is
+/// shared), so a benchmark or a what-if can fork a session mid-evaluation.
+#[derive(Clone)]
 pub struct Engine {
     config: CheckedExperiment,
     cache: Arc<GittinsCache>,
     rule_config: CheckedRuleConfig,
-    rule: Box<dyn StoppingRule + Send + Sync>,
+    rule: AnyRule,
     ukf: MetabolicUkf,
     filter: BreathFilter,
     optimizer: Optimizer,
     phase: Phase,
     time_s: f64,
     opt_start_s: Option<f64>,
+    opt_end_s: Option<f64>,
     break_end_s: f64,
     current: Option<CurrentEvaluation>,
     next_index: usize,
@@ -590,7 +786,7 @@ impl Engine {
     pub fn new(config: CheckedExperiment) -> Result<Self, EngineError> {
         let cache = Arc::new(GittinsCache::new());
         let rule_config = config.rule().clone();
-        let rule = rule_config.build(&cache)?;
+        let rule = AnyRule::build(&rule_config, &cache)?;
         let ukf = MetabolicUkf::new(*config.ukf())?;
         let filter = BreathFilter::new(BreathFilterConfig::default())?;
         let params = OptimizerParams {
@@ -609,6 +805,7 @@ impl Engine {
             phase: Phase::Idle,
             time_s: 0.0,
             opt_start_s: None,
+            opt_end_s: None,
             break_end_s: 0.0,
             current: None,
             next_index: 0,
@@ -653,6 +850,28 @@ impl Engine {
     /// The summary, once the session is done.
     pub fn summary(&self) -> Option<&Summary> {
         self.summary.as_ref()
+    }
+
+    /// The stopping rule in force (after the adaptive thresholds of
+    /// Algorithm 2 once exploration is over, if configured).
+    pub fn rule_config(&self) -> &CheckedRuleConfig {
+        &self.rule_config
+    }
+
+    /// The estimator in force (tuned on the exploration traces once
+    /// exploration is over, if `tune = true`), in its current state.
+    pub fn estimator(&self) -> &MetabolicUkf {
+        &self.ukf
+    }
+
+    /// The summary of the session so far (the final one once it is done):
+    /// what an unfinished (crashed) journal replays to.
+    /// (`&mut`: the optimiser may have to fit its model first.)
+    pub fn summary_so_far(&mut self) -> Summary {
+        match &self.summary {
+            Some(s) => s.clone(),
+            None => self.build_summary(),
+        }
     }
 
     fn budget_s(&self) -> f64 {
@@ -863,7 +1082,7 @@ impl Engine {
         let window = self.config.raw().stopping.adaptive_window;
         let adapted = ExplorationTraces::from_estimates(&rows)
             .and_then(|t| self.rule_config.adapt(&t, window, &self.cache))
-            .and_then(|c| c.build(&self.cache).map(|r| (c, r)));
+            .and_then(|c| AnyRule::build(&c, &self.cache).map(|r| (c, r)));
         match adapted {
             Ok((c, r)) => {
                 self.rule_config = c;
@@ -1119,10 +1338,18 @@ impl Engine {
         if cur.phase == Phase::Validation {
             if let Some(ci) = cur.condition {
                 if let Some(c) = self.config.validation().get(ci) {
+                    let label = validation_labels(self.config.validation()).swap_remove(ci);
                     self.validation.push(ValidationResult {
                         condition: c.clone(),
+                        label,
+                        order: self.validation.len(),
                         setting: cur.setting.clone(),
+                        start_s: cur.start_s,
+                        end_s: self.time_s,
+                        breaths: cur.estimates.len(),
+                        reason: reason.to_string(),
                         estimate,
+                        cost: estimate.map(CostInterval::from),
                     });
                 }
             }
@@ -1176,6 +1403,7 @@ impl Engine {
     }
 
     fn end_optimisation(&mut self, out: &mut Vec<Action>) {
+        self.opt_end_s = Some(self.time_s);
         if let Some(job) = self.pending_job.take() {
             out.push(Action::CancelBackgroundProposal { job });
         }
@@ -1198,7 +1426,18 @@ impl Engine {
         };
         self.validation_next += 1;
         let setting = match &self.config.validation()[ci] {
-            Condition::Best => self.optimizer.incumbent().ok().map(|i| i.x),
+            Condition::Best => match self.optimizer.incumbent() {
+                Ok(i) if guard_ok(&self.config, &i.x) => Some(i.x),
+                _ => {
+                    self.alarm(
+                        AlarmKind::ProposalFailed,
+                        "no best setting to validate (nothing was told to the optimiser): OPT skipped"
+                            .into(),
+                        out,
+                    );
+                    return self.start_validation_condition(out);
+                }
+            },
             Condition::Zero => None,
             Condition::Fixed(x) => Some(x.clone()),
         };
@@ -1256,7 +1495,10 @@ impl Engine {
             reduction_pct,
             unit: self.config.energy().unit().to_string(),
             time_used_s: self.time_s,
-            optimisation_time_s: self.opt_start_s.map(|s| self.time_s - s).unwrap_or(0.0),
+            optimisation_time_s: self
+                .opt_start_s
+                .map(|s| self.opt_end_s.unwrap_or(self.time_s) - s)
+                .unwrap_or(0.0),
             evaluations: self.evaluations.len(),
             optimisation_evaluations: opt.len(),
             optimisation_breaths,
@@ -1267,6 +1509,7 @@ impl Engine {
             malformed: self.malformed,
             alarms: self.alarms.len(),
             validation: self.validation.clone(),
+            validation_reductions: validation_reductions(&self.validation),
         }
     }
 

@@ -117,16 +117,9 @@ fn print_summary(s: &Summary) {
         "  breaths         {} accepted, {} rejected, {} malformed lines; {} alarms",
         s.breaths_accepted, s.breaths_rejected, s.malformed, s.alarms
     );
-    for v in &s.validation {
-        if let Some(e) = v.estimate {
-            println!(
-                "  validation      {:?}: {:.1} ± {:.1} {}",
-                v.condition,
-                e.mean(),
-                e.std_dev(),
-                s.unit
-            );
-        }
+    if let Some(t) = hilbo_lab::export::validation_table(s) {
+        println!("\nvalidation (thesis Table 4.2)");
+        print!("{t}");
     }
 }
 
