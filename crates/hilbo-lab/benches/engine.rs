@@ -16,7 +16,7 @@
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 
 use hilbo_lab::config::{EstimatorSpec, ExperimentConfig, ExplorationSpec, StoppingSpec};
-use hilbo_lab::engine::{Action, Engine, Event, Phase};
+use hilbo_lab::engine::{Action, Engine, Event, Phase, Proposer};
 use hilbo_lab::virtual_source::{VirtualBreaths, VirtualConfig};
 
 fn breath_event(stream: &mut VirtualBreaths) -> Event {
@@ -113,6 +113,17 @@ fn engine_before_first_proposal_n59() -> (Engine, Event) {
             && s.current
                 .is_some_and(|c| c.index == 58 && c.estimates.len() == 3)
     });
+    let actions = engine.clone().handle(&next);
+    assert!(
+        actions.iter().any(|a| matches!(
+            a,
+            Action::ProposalMade {
+                source: Proposer::Map,
+                ..
+            }
+        )),
+        "the breath must end exploration with a MAP proposal"
+    );
     (engine, next)
 }
 

@@ -540,3 +540,117 @@ pub fn replay_journal(
         note: WHAT_IF_NOTE.to_string(),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::OperatorCommand;
+    use crate::runner::{RunOptions, SessionHooks, run_virtual};
+
+    /// Pauses and resumes the session at given event counts.
+    struct Operator {
+        events: usize,
+        script: Vec<(usize, OperatorCommand)>,
+    }
+
+    impl SessionHooks for Operator {
+        fn observe(&mut self, _: &Engine, _: &Event, _: &[Action], _: bool) {
+            self.events += 1;
+        }
+        fn poll_command(&mut self) -> Option<OperatorCommand> {
+            let k = self.script.iter().position(|(at, _)| *at <= self.events)?;
+            Some(self.script.remove(k).1)
+        }
+    }
+
+    fn journal_with_pauses(dir: &std::path::Path) -> Journal {
+        let config = ExperimentConfig {
+            exploration: crate::config::ExplorationSpec::Count(3),
+            max_breaths: 12,
+            min_breaths: 3,
+            max_seconds: 60.0,
+            break_min: 0.5,
+            budget_min: 5.0,
+            ..ExperimentConfig::default()
+        };
+        let path = dir.join("p.sqlite");
+        let options = RunOptions {
+            journal: Some(path.clone()),
+            ..RunOptions::default()
+        };
+        let mut op = Operator {
+            events: 0,
+            script: vec![
+                (110, OperatorCommand::Pause),
+                (118, OperatorCommand::Resume),
+                (160, OperatorCommand::Pause),
+                (175, OperatorCommand::Resume),
+            ],
+        };
+        run_virtual(config, &options, None, &mut op).unwrap();
+        Journal::open_read_only(&path).unwrap()
+    }
+
+    #[test]
+    fn restarted_evaluations_replay_exactly() {
+        let dir = tempfile::tempdir().unwrap();
+        let j = journal_with_pauses(dir.path());
+        let r = replay_journal(&j, None).unwrap();
+        assert!(r.reproduced, "{:?}", r.first_mismatch);
+        assert!(r.decisions_journaled > 50);
+        // Some evaluation was restarted after a pause: its decisions have
+        // two segments, and the rule path still gives the session's stop.
+        let decisions: Vec<DecisionRecord> = j
+            .decisions::<DecisionRecord>()
+            .unwrap()
+            .into_iter()
+            .map(|d| d.payload)
+            .collect();
+        let restarted = decisions
+            .windows(2)
+            .any(|w| w[0].evaluation == w[1].evaluation && w[1].step == 1);
+        assert!(restarted, "the pauses restarted an evaluation");
+        for e in &r.evaluations {
+            assert_eq!(e.outcome, Outcome::Same, "{e:?}");
+        }
+        // The explicit session rule is the same replay.
+        let w = WhatIf {
+            rule: RuleKind::Gittins,
+            threshold: Some(0.35),
+            adaptive: false,
+            adaptive_window: None,
+        };
+        let r2 = replay_journal(&j, Some(&w)).unwrap();
+        assert_eq!(r2.totals.same, r.totals.evaluations);
+    }
+
+    #[test]
+    fn an_eager_rule_saves_what_it_says() {
+        let dir = tempfile::tempdir().unwrap();
+        let j = journal_with_pauses(dir.path());
+        let w = WhatIf {
+            rule: RuleKind::Offset,
+            threshold: Some(0.0),
+            adaptive: false,
+            adaptive_window: None,
+        };
+        let r = replay_journal(&j, Some(&w)).unwrap();
+        let mut saved = 0.0;
+        for e in &r.evaluations {
+            match (&e.what_if, e.outcome) {
+                (Some(s), Outcome::Earlier) => {
+                    assert!(s.time_s < e.session.time_s);
+                    assert!(s.breaths >= 3, "not before min_breaths");
+                    saved += e.session.time_s - s.time_s;
+                }
+                (Some(s), Outcome::Same) => assert_eq!(s.breaths, e.session.breaths),
+                (None, Outcome::Censored) => assert!(e.extra_at_most_s.is_some()),
+                (None, Outcome::Same) => assert!(e.session.reason == "budget"),
+                other => panic!("inconsistent {other:?}"),
+            }
+        }
+        assert!((r.totals.saved_s - saved).abs() < 1e-9);
+        assert!(r.totals.earlier > 0);
+        assert_eq!(r.note, WHAT_IF_NOTE);
+    }
+}
