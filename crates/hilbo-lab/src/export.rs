@@ -28,7 +28,8 @@
 //! A proposal row does not name the evaluation that used it (an override or
 //! the end of the budget may leave it unused). It is matched to the first
 //! later evaluation not yet matched with the same setting (bit for bit) and
-//! proposer; `evaluation` is `None` when there is none.
+//! proposer (or, in an unfinished session, the evaluation in progress);
+//! `evaluation` is `None` when there is none.
 //!
 //! # CSV
 //!
@@ -278,7 +279,7 @@ impl SessionExport {
             .collect();
         let evaluations: Vec<ExportEvaluation> =
             records.iter().map(ExportEvaluation::from).collect();
-        let proposals = match_proposals(
+        let mut proposals = match_proposals(
             journal
                 .proposals::<Action>()?
                 .into_iter()
@@ -370,6 +371,22 @@ impl SessionExport {
             let current = engine.snapshot().current;
             (Some(engine.summary_so_far()), current)
         };
+        if let Some(c) = &in_progress {
+            // The running evaluation's proposal: the last unmatched one with
+            // its setting.
+            let x = c.setting.clone().unwrap_or_default();
+            if let Some(p) = proposals.iter_mut().rev().find(|p| {
+                p.evaluation.is_none()
+                    && p.time_s <= c.start_s
+                    && p.setting.len() == x.len()
+                    && p.setting
+                        .iter()
+                        .zip(&x)
+                        .all(|(a, b)| a.to_bits() == b.to_bits())
+            }) {
+                p.evaluation = Some(c.index);
+            }
+        }
         Ok(Self {
             journal: header,
             finished: summary.is_some(),

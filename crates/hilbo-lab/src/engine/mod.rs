@@ -25,8 +25,13 @@
 //!   for this evaluation, otherwise the MAP proposal on all data (1.4). The
 //!   phase ends when the budget is used up; the running evaluation is then
 //!   finished (and told if it has at least `min_breaths` breaths).
-//! - **Validation** (optional, thesis 4.2): the conditions in a seeded random
-//!   order, each for `duration_s`, each reported with its estimate.
+//! - **Validation** (optional, thesis 4.2, Table 4.2): the conditions (OPT:
+//!   the incumbent; OFF: zero assistance; FIX: fixed profiles) in a seeded
+//!   random order (a ChaCha8 shuffle seeded from `seed`), each for
+//!   `duration_s`, never told to the optimiser. Each is reported with its
+//!   final estimate and 95 % interval, and [`validation_reductions`] gives
+//!   OPT vs OFF, FIX vs OFF and OPT vs FIX with delta-method intervals.
+//!   Without a best setting (nothing told) OPT is skipped with an alarm.
 //!
 //! # Faults and operator commands
 //!
