@@ -15,7 +15,17 @@
 //! (Selinger & Donelan, tau = 42 s) fits start and steady state.
 //!
 //! Printed: median absolute error of `c` at 1 and 2 minutes (W and % of
-//! `c`), and the coverage of the 90 % interval `mean ± 1.645 sd`.
+//! `c`), and the coverage of the 90 % interval `mean ± 1.645 sd` at 1, 2, 3
+//! and 5 minutes (conditions last five minutes).
+//!
+//! Then the calibration tables: `tau ~ U(30, 60)` s with per-condition
+//! noise `U(10, 20) %`, the UKF told the true noise or left at its default
+//! 15 %, with the mean normalised squared error `(mean - c)^2 / variance`
+//! (1 when the variance is right); the same with the wider time-constant
+//! prior and drift of the sensitivity analysis in the `metabolic` module
+//! docs; and the per-subject check of `tune`: eight subjects, each with its
+//! own noise level, tuned on 10 conditions of 3 minutes and evaluated on 100
+//! others of the same subject.
 
 #![allow(clippy::needless_range_loop)]
 
@@ -31,11 +41,14 @@ use rand_distr::{Distribution, StandardNormal};
 
 struct Condition {
     cost: f64,
+    noise_cv: f64,
     previous: Estimate,
     samples: Vec<(f64, f64)>,
 }
 
-fn condition(rng: &mut ChaCha8Rng, random_tau: bool) -> Condition {
+const CHECKPOINTS: [f64; 4] = [60.0, 120.0, 180.0, 300.0];
+
+fn condition(rng: &mut ChaCha8Rng, random_tau: bool, noise_cv: f64) -> Condition {
     let energy = EnergyEquation::default();
     let b: f64 = rng.random_range(250.0..450.0);
     let step: f64 = rng.random_range(0.10..0.30) * if rng.random_bool(0.5) { 1.0 } else { -1.0 };
@@ -49,8 +62,8 @@ fn condition(rng: &mut ChaCha8Rng, random_tau: bool) -> Condition {
         start_cost: b,
         cost: c,
         tau_s: tau,
-        duration_s: 180.0,
-        noise_cv: 0.15,
+        duration_s: 300.0,
+        noise_cv,
         ..Default::default()
     };
     let breaths = synthetic_breaths(&cfg, rng).expect("valid synthetic config");
@@ -58,6 +71,7 @@ fn condition(rng: &mut ChaCha8Rng, random_tau: bool) -> Condition {
     let prev_sd = 0.02 * b;
     Condition {
         cost: c,
+        noise_cv,
         previous: Estimate::new(b + prev_sd * e, prev_sd * prev_sd).expect("finite"),
         samples: breaths
             .iter()
@@ -68,10 +82,17 @@ fn condition(rng: &mut ChaCha8Rng, random_tau: bool) -> Condition {
 
 #[derive(Default)]
 struct Tally {
-    err: [Vec<f64>; 2],
-    rel: [Vec<f64>; 2],
-    covered: [usize; 2],
-    n: [usize; 2],
+    err: [Vec<f64>; 4],
+    rel: [Vec<f64>; 4],
+    nees: [f64; 4],
+    covered: [usize; 4],
+    n: [usize; 4],
+}
+
+impl Tally {
+    fn coverage(&self, k: usize) -> f64 {
+        100.0 * self.covered[k] as f64 / self.n[k] as f64
+    }
 }
 
 fn run(est: &mut dyn Estimator, cond: &Condition, use_previous: bool, tally: &mut Tally) {
@@ -80,23 +101,23 @@ fn run(est: &mut dyn Estimator, cond: &Condition, use_previous: bool, tally: &mu
     } else {
         est.reset();
     }
-    let checkpoints = [60.0, 120.0];
-    let mut at: [Option<Estimate>; 2] = [None, None];
+    let mut at: [Option<Estimate>; 4] = [None; 4];
     for &(t, z) in &cond.samples {
         let r = est.update(t, z);
-        for (k, &cp) in checkpoints.iter().enumerate() {
+        for (k, &cp) in CHECKPOINTS.iter().enumerate() {
             if t <= cp {
                 at[k] = r.as_ref().ok().copied();
             }
         }
     }
-    for k in 0..2 {
+    for k in 0..4 {
         tally.n[k] += 1;
         match at[k] {
             Some(e) => {
                 let d = (e.mean() - cond.cost).abs();
                 tally.err[k].push(d);
                 tally.rel[k].push(100.0 * d / cond.cost);
+                tally.nees[k] += d * d / e.variance();
                 if d <= 1.645 * e.std_dev() {
                     tally.covered[k] += 1;
                 }
@@ -137,17 +158,14 @@ fn main() {
 
     for (scenario, random_tau) in [("tau = 42 s", false), ("tau ~ U(30, 60) s", true)] {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let training: Vec<Condition> = (0..10).map(|_| condition(&mut rng, random_tau)).collect();
-        let conditions: Vec<Condition> = (0..n).map(|_| condition(&mut rng, random_tau)).collect();
-        let recordings: Vec<Recording> = training
-            .iter()
-            .map(|c| Recording {
-                samples: c.samples.clone(),
-                previous: Some(c.previous),
-            })
+        let training: Vec<Condition> = (0..10)
+            .map(|_| condition(&mut rng, random_tau, 0.15))
+            .collect();
+        let conditions: Vec<Condition> = (0..n)
+            .map(|_| condition(&mut rng, random_tau, 0.15))
             .collect();
         let base = MetabolicUkfConfig::default();
-        let tuned = tune(&base, &recordings, &TuneConfig::default()).expect("tuning");
+        let tuned = tune(&base, &recordings(&training), &TuneConfig::default()).expect("tuning");
 
         let mut ukf = MetabolicUkf::new(base).expect("config");
         let mut ukf_tuned = MetabolicUkf::new(tuned.config).expect("config");
@@ -175,19 +193,141 @@ fn main() {
             tuned.config.measurement_cv, tuned.config.drift_cv_per_min
         );
         println!(
-            "| estimator | median abs err 1 min (W, %) | median abs err 2 min (W, %) | 90 % coverage 1 min | 90 % coverage 2 min |"
+            "| estimator | median abs err 1 min (W, %) | median abs err 2 min (W, %) | 90 % coverage 1 / 2 / 3 / 5 min |"
         );
-        println!("|---|---|---|---|---|");
+        println!("|---|---|---|---|");
         for (name, t) in &rows {
             println!(
-                "| {name} | {:.1} ({:.1} %) | {:.1} ({:.1} %) | {:.1} % | {:.1} % |",
+                "| {name} | {:.1} ({:.1} %) | {:.1} ({:.1} %) | {:.1} / {:.1} / {:.1} / {:.1} % |",
                 median(&t.err[0]),
                 median(&t.rel[0]),
                 median(&t.err[1]),
                 median(&t.rel[1]),
-                100.0 * t.covered[0] as f64 / t.n[0] as f64,
-                100.0 * t.covered[1] as f64 / t.n[1] as f64,
+                t.coverage(0),
+                t.coverage(1),
+                t.coverage(2),
+                t.coverage(3),
             );
         }
     }
+
+    // Calibration: noise U(10, 20) %, tau ~ U(30, 60) s.
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let conditions: Vec<Condition> = (0..n)
+        .map(|_| {
+            let cv = rng.random_range(0.10..0.20);
+            condition(&mut rng, true, cv)
+        })
+        .collect();
+    let base = MetabolicUkfConfig::default();
+    let wide = MetabolicUkfConfig {
+        log_tau_correlation: 0.98,
+        drift_cv_per_min: 0.01,
+        ..base
+    };
+    println!(
+        "\ncalibration: {n} conditions, tau ~ U(30, 60) s, noise U(10, 20) %, 2-3 s breaths, steps ±10-30 % (seed {seed})"
+    );
+    println!(
+        "| UKF | 90 % coverage 1 / 2 / 3 / 5 min | mean (mean - c)^2 / variance 1 / 2 / 3 / 5 min |"
+    );
+    println!("|---|---|---|");
+    for (name, cfg, known) in [
+        ("defaults, measurement_cv = the true noise", base, true),
+        ("defaults, measurement_cv = 0.15", base, false),
+        (
+            "log_tau_correlation 0.98, drift 0.01, true noise",
+            wide,
+            true,
+        ),
+    ] {
+        let mut t = Tally::default();
+        for c in &conditions {
+            let cfg = MetabolicUkfConfig {
+                measurement_cv: if known {
+                    c.noise_cv
+                } else {
+                    cfg.measurement_cv
+                },
+                ..cfg
+            };
+            let mut f = MetabolicUkf::new(cfg).expect("config");
+            run(&mut f, c, true, &mut t);
+        }
+        let nees = |k: usize| t.nees[k] / t.n[k] as f64;
+        println!(
+            "| {name} | {:.1} / {:.1} / {:.1} / {:.1} % | {:.2} / {:.2} / {:.2} / {:.2} |",
+            t.coverage(0),
+            t.coverage(1),
+            t.coverage(2),
+            t.coverage(3),
+            nees(0),
+            nees(1),
+            nees(2),
+            nees(3)
+        );
+    }
+
+    // Tuning on a subject's own data.
+    println!(
+        "\nper-subject tuning: 10 conditions of 3 min to tune, 100 to evaluate, tau ~ U(30, 60) s (seed {seed})"
+    );
+    println!(
+        "| subject | noise | drift prior | tuned cv | tuned drift | 90 % coverage 1 / 2 / 3 / 5 min |"
+    );
+    println!("|---|---|---|---|---|---|");
+    let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_add(1));
+    let mut pooled = [Tally::default(), Tally::default()];
+    for subject in 0..8 {
+        let cv = rng.random_range(0.10..0.20);
+        let conds: Vec<Condition> = (0..110).map(|_| condition(&mut rng, true, cv)).collect();
+        let mut training = recordings(&conds[..10]);
+        for r in &mut training {
+            r.samples.retain(|s| s.0 <= 180.0);
+        }
+        for (i, prior) in [Some(1.0), None].into_iter().enumerate() {
+            let options = TuneConfig {
+                drift_prior_log_sd: prior,
+                ..TuneConfig::default()
+            };
+            let tuned = tune(&base, &training, &options).expect("tuning");
+            let mut f = MetabolicUkf::new(tuned.config).expect("config");
+            let mut t = Tally::default();
+            for c in &conds[10..] {
+                run(&mut f, c, true, &mut t);
+                run(&mut f, c, true, &mut pooled[i]);
+            }
+            println!(
+                "| {subject} | {:.1} % | {} | {:.3} | {:.4} | {:.0} / {:.0} / {:.0} / {:.0} % |",
+                100.0 * cv,
+                prior.map_or("none (ML)".to_string(), |s| format!("ln-sd {s}")),
+                tuned.config.measurement_cv,
+                tuned.config.drift_cv_per_min,
+                t.coverage(0),
+                t.coverage(1),
+                t.coverage(2),
+                t.coverage(3),
+            );
+        }
+    }
+    for (i, name) in ["ln-sd 1 (default)", "none (ML)"].iter().enumerate() {
+        let t = &pooled[i];
+        println!(
+            "| all 800 | | {name} | | | {:.1} / {:.1} / {:.1} / {:.1} % |",
+            t.coverage(0),
+            t.coverage(1),
+            t.coverage(2),
+            t.coverage(3),
+        );
+    }
+}
+
+fn recordings(conditions: &[Condition]) -> Vec<Recording> {
+    conditions
+        .iter()
+        .map(|c| Recording {
+            samples: c.samples.clone(),
+            previous: Some(c.previous),
+        })
+        .collect()
 }

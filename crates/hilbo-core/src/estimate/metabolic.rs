@@ -29,16 +29,59 @@
 //! |---|---|---|
 //! | `P_x[c0]` | `(0.15 L)^2`, or the previous estimate's variance (floor `(0.02 L)^2`) | `c0` is the cost just before the change: known well after a completed evaluation; when `L` is a single breath it carries that breath's noise (~15 %) |
 //! | `P_x[c]` | `(0.30 L)^2` | settings differ by 10-30 % of the cost (thesis 3.5); a wider prior makes early breaths move the estimate too much (Table 2.1, row `P_x`) |
-//! | `P_x[ln tau0]`, `P_x[ln tau]` | mean `ln 42 s`, sd `0.25`, correlation `0.98` | 42 s is the time constant of Selinger & Donelan (2014); sd 0.25 puts 95 % of the prior between 26 and 69 s. The decay of the old cost and the rise of the new one are nearly symmetric (a linear first-order system has `tau0 = tau`), so the two are strongly correlated: the prior sd of `ln(tau0 / tau)` is `0.25 sqrt(2 (1 - 0.98)) = 0.05`, and the data can still separate them. On synthetic steps, uncorrelated time constants with sd 0.5 doubled the error at one minute relative to these defaults (the extra freedom is not identifiable from 1-2 min of noisy breaths) |
-//! | `P_w` | `(0.15 m_t)^2` | breath-by-breath noise of a metabolic cart is of the order of 10-20 % of the signal; the noise is multiplicative, so the variance follows the predicted measurement. Figure 2.2: a `P_w` ten times too small makes the estimate volatile, ten times too large makes it slow, so the default aims at the noise itself and [`tune`](super::tune::tune) refines it per subject |
-//! | `P_v[c]` | `(0.01 L)^2` per minute | the model's error and slow drifts such as fatigue (Table 2.1, row `P_v`): a 1 %/sqrt(min) random walk keeps the filter responsive without widening the interval noticeably within a 2-3 min evaluation; `P_v` is zero for `c0` and the time constants, which are constants of the evaluation |
+//! | `P_x[ln tau0]`, `P_x[ln tau]` | mean `ln 42 s`, sd `0.25`, correlation `0.995` | 42 s is the time constant of Selinger & Donelan (2014); sd 0.25 puts 95 % of the prior between 26 and 69 s. The decay of the old cost and the rise of the new one are treated as symmetric (a linear first-order system has `tau0 = tau`; on- and off-kinetics of moderate exercise are close, Özyener et al. 2001): the prior sd of `ln(tau0 / tau)` is `0.25 sqrt(2 (1 - 0.995)) = 0.025`. One to three minutes of noisy breaths cannot separate the two time constants, so a looser coupling only widens the interval of `c` (see *Calibration*); uncorrelated time constants with sd 0.5 doubled the error at one minute |
+//! | `P_w` | `(0.15 m_t)^2` | breath-by-breath noise of a metabolic cart is of the order of 10-20 % of the signal; the noise is multiplicative, so the variance follows the level: `R_t = (cv m̂_t)^2` with `m̂_t` the predicted measurement (floored at `0.05 L`), a heteroscedastic measurement model. Figure 2.2: a `P_w` ten times too small makes the estimate volatile, ten times too large makes it slow, so the default aims at the noise itself and [`tune`](super::tune::tune) refines it per subject |
+//! | `P_v[c]` | `(0.003 L)^2` per minute | the model's error and slow drifts such as fatigue (Table 2.1, row `P_v`): a 0.3 %/sqrt(min) random walk, 0.5 % of the cost over three minutes, keeps a lower bound on the weight of late breaths without inflating the interval of a drift-free evaluation (at 1 %/sqrt(min) the 90 % interval covered 95 % at 3-5 min, see below); `P_v` is zero for `c0` and the time constants, which are constants of the evaluation; [`tune`](super::tune::tune) fits it per subject |
 //!
 //! The process noise is scaled by the time since the last breath, so irregular
 //! breath intervals are handled consistently. Sigma points default to
 //! `alpha = 1, beta = 2, kappa = 0` (no negative weights).
 //!
+//! # Calibration
+//!
+//! A Bayesian interval is calibrated when the truth is drawn from the prior
+//! it assumes; it is conservative when the prior is wider than the
+//! population of conditions. On seeded synthetic conditions (500 per row,
+//! a previous cost `b ~ U(250, 450)` W known to 2 %, steps of `±U(10, 30) %`,
+//! `tau0 = tau ~ U(30, 60)` s, breaths every 2-3 s, per-condition noise
+//! `U(10, 20) %` with `measurement_cv` set to it), the coverage of the 90 %
+//! interval `mean ± 1.645 sd` at 1 / 2 / 3 / 5 minutes and the mean of
+//! `(mean - c)^2 / variance` (1 when the variance is right) at 2 minutes;
+//! with 500 conditions the binomial sd of a coverage is 1.3 points:
+//!
+//! | setting (the rest at the defaults) | coverage 1 / 2 / 3 / 5 min | `(mean - c)^2 / var` at 2 min |
+//! |---|---|---|
+//! | correlation 0.98, drift 0.01 (the former defaults) | 92.8 / 92.4 / 93.6 / 94.0 % | 0.79 |
+//! | correlation 0.98, drift 0 | 92.8 / 92.2 / 92.2 / 89.0 % | 0.80 |
+//! | correlation 0.98, drift 0, sigma points `alpha` 0.1-1, `beta` 0 or 2, `kappa` -1 to 1, or the augmented form | within 0.6 points of the row above | 0.80-0.81 |
+//! | correlation 0.999, drift 0 | 90.0 / 90.4 / 89.2 / 88.0 % | 0.96 |
+//! | correlation 0.98, drift 0, `log_tau_sd` 0.2 | 91.8 / 90.8 / 89.8 / 87.8 % | 0.91 |
+//! | correlation 0.995, drift 0.003 (the defaults) | 90.6 / 91.2 / 89.8 / 88.8 % | 0.92 |
+//! | correlation 0.98, drift 0, `cost_rel_sd` 0.2 | 90.8 / 91.8 / 91.0 / 88.0 % | 0.85 |
+//!
+//! So the 20-25 % excess variance came from the prior of the time
+//! constants, wider than the population (chiefly the loose coupling of
+//! `tau0` and `tau`), and, after two minutes, from the drift random walk of a
+//! drift-free truth; neither the sigma-point spread, the filter form nor the
+//! measurement model changed it. Drawing the truth from the prior itself
+//! (`c ~ N(L, (0.3 L)^2)`, time constants from their prior, drift-free)
+//! gives 88.8 % at 2 min (mean normalised squared error 1.2): the unscented
+//! approximation itself is, if anything, slightly overconfident, so a
+//! tighter prior than the defaults would undercover. With `tau = 42 s` for
+//! every condition the prior is wider than that (degenerate) population and
+//! the interval stays conservative (93 % at 2 min); with on/off asymmetry
+//! (`tau0 / tau ~ U(0.8, 1.25)`, log-uniform) every coupling strong enough
+//! to help at 1-2 min undercovers (70 % at 2 min with correlation 0.98):
+//! lower `log_tau_correlation` for data known to be asymmetric.
+//! `cargo run --release --example estimator_accuracy -p hilbo-core` prints
+//! the defaults and the former defaults on another seeded set (90.0 / 93.2
+//! / 94.2 / 90.6 % against 91.8 / 94.8 / 94.8 / 94.8 %), and the test
+//! `converges_and_covers_the_truth_across_seeded_conditions` asserts
+//! 85-95 % at 1, 2 and 3 minutes.
+//!
 //! # References
 //! - C. Liu (2018), thesis, eq 2.1, 2.5, Table 2.1, Figures 2.2-2.4.
+//! - H. B. Özyener, H. B. Rossiter, S. A. Ward, B. J. Whipp (2001), *J. Physiol.* 533, 891-902.
 //! - J. C. Selinger, J. M. Donelan (2014), *J. Appl. Physiol.* 117, 1406-1415.
 
 use serde::{Deserialize, Serialize};
@@ -106,9 +149,9 @@ impl Default for MetabolicUkfConfig {
             tau0_s: 42.0,
             log_tau_sd: 0.25,
             log_tau0_sd: 0.25,
-            log_tau_correlation: 0.98,
+            log_tau_correlation: 0.995,
             measurement_cv: 0.15,
-            drift_cv_per_min: 0.01,
+            drift_cv_per_min: 0.003,
             sigma_points: MerweScaledSigmaPoints::default(),
             form: UkfForm::Additive,
         }
@@ -444,17 +487,23 @@ mod tests {
     }
 
     /// On seeded synthetic steps (15 % noise, 2-3 s breaths, steps of
-    /// 10-30 %, tau ~ U(30, 60) s) the estimate converges to the true `c`
-    /// and its 90 % interval covers the truth in 85-99 % of conditions.
+    /// 10-30 %, `tau0 = tau ~ U(30, 60)` s, the previous cost known to 2 %)
+    /// the estimate converges to the true `c`, and its 90 % interval is
+    /// calibrated: it covers the truth in 85-95 % of 300 conditions at 1, 2
+    /// and 3 minutes (the binomial sd is 1.7 points), and the mean
+    /// normalised squared error at 2 minutes is near 1.
     #[test]
     fn converges_and_covers_the_truth_across_seeded_conditions() {
         use crate::estimate::{EnergyEquation, SyntheticConfig, synthetic_breaths};
         use rand::{Rng, SeedableRng};
+        use rand_distr::{Distribution, StandardNormal};
         let energy = EnergyEquation::default();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2024);
         let mut f = MetabolicUkf::new(MetabolicUkfConfig::default()).unwrap();
-        let n = 150;
-        let (mut covered, mut rel_err_3min, mut sd_ratio) = ([0usize; 2], Vec::new(), Vec::new());
+        let n = 300;
+        let checkpoints = [60.0, 120.0, 180.0];
+        let (mut covered, mut nees_2min) = ([0usize; 3], 0.0);
+        let (mut rel_err_3min, mut sd_ratio) = (Vec::new(), Vec::new());
         for _ in 0..n {
             let b: f64 = rng.random_range(250.0..450.0);
             let step: f64 =
@@ -468,21 +517,28 @@ mod tests {
                 ..Default::default()
             };
             let breaths = synthetic_breaths(&cfg, &mut rng).unwrap();
-            f.reset_from(Estimate::new(b, (0.02 * b).powi(2)).unwrap());
-            let mut at = [None, None];
+            let e: f64 = StandardNormal.sample(&mut rng);
+            f.reset_from(Estimate::new(b * (1.0 + 0.02 * e), (0.02 * b).powi(2)).unwrap());
+            let mut at = [None; 3];
             for br in &breaths {
                 let e = f
                     .update(br.time_s, energy.power(br.vo2_ml_min, br.vco2_ml_min))
                     .unwrap();
-                at[if br.time_s <= 120.0 { 0 } else { 1 }] = Some(e);
+                for (k, &cp) in checkpoints.iter().enumerate() {
+                    if br.time_s <= cp {
+                        at[k] = Some(e);
+                    }
+                }
             }
-            for k in 0..2 {
-                let e = at[k].unwrap();
+            for (k, e) in at.iter().enumerate() {
+                let e = e.unwrap();
                 if (e.mean() - c).abs() <= 1.645 * e.std_dev() {
                     covered[k] += 1;
                 }
             }
-            let e = at[1].unwrap();
+            let e2 = at[1].unwrap();
+            nees_2min += (e2.mean() - c).powi(2) / e2.variance();
+            let e = at[2].unwrap();
             rel_err_3min.push((e.mean() - c).abs() / c);
             sd_ratio.push(e.std_dev() / c);
         }
@@ -493,8 +549,17 @@ mod tests {
         assert!(mean_sd < 0.05, "posterior sd at 3 min {mean_sd}");
         for (k, cov) in covered.iter().enumerate() {
             let frac = *cov as f64 / n as f64;
-            assert!((0.85..=0.99).contains(&frac), "coverage {k}: {frac}");
+            assert!(
+                (0.85..=0.95).contains(&frac),
+                "coverage at {}: {frac}",
+                checkpoints[k]
+            );
         }
+        let nees = nees_2min / n as f64;
+        assert!(
+            (0.75..=1.3).contains(&nees),
+            "mean normalised squared error {nees}"
+        );
     }
 
     #[test]
@@ -519,8 +584,10 @@ mod tests {
     /// `UnscentedKalmanFilter` with `MerweScaledSigmaPoints(4, alpha = 1,
     /// beta = 2, kappa = 0)`, identity `fx`, the same `hx`, `Q` and `R`, and
     /// the sigma points redrawn from the predicted `(x, P)` before each
-    /// update (`ukf.sigmas_f = points.sigma_points(ukf.x, ukf.P)`). Columns:
-    /// `t, z, mean of c, variance of c, mean of ln tau, log-likelihood`.
+    /// update (`ukf.sigmas_f = points.sigma_points(ukf.x, ukf.P)`), for the
+    /// configuration below (time-constant correlation 0.98, drift 1 %/sqrt
+    /// min). Columns: `t, z, mean of c, variance of c, mean of ln tau,
+    /// log-likelihood`.
     #[test]
     fn matches_filterpy_on_a_fixed_sequence() {
         let reference: [(f64, f64, f64, f64, f64, f64); 8] = [
@@ -589,7 +656,12 @@ mod tests {
                 -5.0955509122588065,
             ),
         ];
-        let mut f = MetabolicUkf::new(MetabolicUkfConfig::default()).unwrap();
+        let mut f = MetabolicUkf::new(MetabolicUkfConfig {
+            log_tau_correlation: 0.98,
+            drift_cv_per_min: 0.01,
+            ..Default::default()
+        })
+        .unwrap();
         f.reset_from(Estimate::new(300.0, 36.0).unwrap());
         for (t, z, c, var, ln_tau, ll) in reference {
             let (e, got_ll) = f.update_with_likelihood(t, z).unwrap();

@@ -16,6 +16,23 @@
 //! for. The other settings (priors, sigma points) are kept from the base
 //! configuration.
 //!
+//! The drift is weakly identified by a few 3-minute evaluations: on ten of
+//! them the likelihood is nearly flat between `1e-4` and `0.03` per
+//! sqrt(min), and the plain maximum lands anywhere in that range (on eight
+//! seeded synthetic subjects without drift: `1e-4` to `0.027`, and the
+//! subjects tuned to the large values covered the truth 96-98 % of the time
+//! at 3-5 min instead of 90 %). So by default the fit is penalised by a
+//! Gaussian prior on `ln drift_cv_per_min` with sd 1 centred on the base
+//! configuration's drift (a maximum a posteriori fit; `drift_prior_log_sd:
+//! None` gives plain maximum likelihood): the drift leaves the default only
+//! when the data pay for it. Over those eight subjects (tuned on 10
+//! conditions, evaluated on 100 each) the 90 % interval covered 92.6 / 91.4
+//! / 91.9 / 90.8 % at 1 / 2 / 3 / 5 min with the prior and 92.6 / 92.0 /
+//! 93.0 / 92.4 % without; `measurement_cv` is recovered to within 3 % of
+//! the true noise either way (`cargo run --release --example
+//! estimator_accuracy -p hilbo-core`). [`TuneResult::log_likelihood`] is
+//! the plain likelihood at the fit.
+//!
 //! The two parameters are searched on a log grid inside the configured
 //! ranges, then on finer grids around the best point (`rounds` times,
 //! shrinking the box to one grid step either side). Each likelihood is a
@@ -57,6 +74,11 @@ pub struct TuneConfig {
     pub rounds: usize,
     /// Recordings with fewer measurements are skipped (>= 2).
     pub min_samples: usize,
+    /// Standard deviation of a Gaussian prior on `ln drift_cv_per_min`
+    /// centred on the base configuration's drift (a penalised, maximum a
+    /// posteriori fit); `None`: plain maximum likelihood.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drift_prior_log_sd: Option<f64>,
 }
 
 impl Default for TuneConfig {
@@ -67,6 +89,7 @@ impl Default for TuneConfig {
             grid_points: 9,
             rounds: 3,
             min_samples: 5,
+            drift_prior_log_sd: Some(1.0),
         }
     }
 }
@@ -155,6 +178,22 @@ pub fn tune(
         });
     }
     MetabolicUkf::new(*base)?;
+    if let Some(sd) = options.drift_prior_log_sd {
+        if !(sd > 0.0 && sd <= 10.0) {
+            return Err(EstimatorError::InvalidConfig {
+                field: "drift_prior_log_sd",
+                value: sd,
+                allowed: "in (0, 10]",
+            });
+        }
+        if base.drift_cv_per_min <= 0.0 {
+            return Err(EstimatorError::InvalidConfig {
+                field: "drift_cv_per_min (the centre of the drift prior)",
+                value: base.drift_cv_per_min,
+                allowed: "> 0 when drift_prior_log_sd is set",
+            });
+        }
+    }
     let min = options.min_samples.max(2);
     let used: Vec<Recording> = recordings
         .iter()
@@ -171,7 +210,11 @@ pub fn tune(
             drift_cv_per_min: drift,
             ..*base
         };
-        predictive_log_likelihood(&cfg, &used).unwrap_or(f64::NEG_INFINITY)
+        let prior = options.drift_prior_log_sd.map_or(0.0, |sd| {
+            let u = (drift / base.drift_cv_per_min).ln() / sd;
+            -0.5 * u * u
+        });
+        predictive_log_likelihood(&cfg, &used).map_or(f64::NEG_INFINITY, |ll| ll + prior)
     };
     let base_ll = predictive_log_likelihood(base, &used).unwrap_or(f64::NEG_INFINITY);
 
@@ -206,13 +249,14 @@ pub fn tune(
     if !best.0.is_finite() {
         return Err(EstimatorError::Diverged);
     }
+    let config = MetabolicUkfConfig {
+        measurement_cv: best.1.exp(),
+        drift_cv_per_min: best.2.exp(),
+        ..*base
+    };
     Ok(TuneResult {
-        config: MetabolicUkfConfig {
-            measurement_cv: best.1.exp(),
-            drift_cv_per_min: best.2.exp(),
-            ..*base
-        },
-        log_likelihood: best.0,
+        log_likelihood: predictive_log_likelihood(&config, &used)?,
+        config,
         base_log_likelihood: base_ll,
         recordings: used.len(),
         measurements,
@@ -277,5 +321,20 @@ mod tests {
             ..Default::default()
         };
         assert!(tune(&base, &recordings(0.1, 1), &bad).is_err());
+        let bad_prior = TuneConfig {
+            drift_prior_log_sd: Some(0.0),
+            ..Default::default()
+        };
+        assert!(tune(&base, &recordings(0.1, 1), &bad_prior).is_err());
+        let no_drift = MetabolicUkfConfig {
+            drift_cv_per_min: 0.0,
+            ..base
+        };
+        assert!(tune(&no_drift, &recordings(0.1, 1), &TuneConfig::default()).is_err());
+        let ml = TuneConfig {
+            drift_prior_log_sd: None,
+            ..Default::default()
+        };
+        assert!(tune(&no_drift, &recordings(0.1, 1), &ml).is_ok());
     }
 }

@@ -421,6 +421,141 @@ fn kalman_correct<const N: usize, const M: usize>(
     })
 }
 
+// ---------------------------------------------------------------- transform
+
+/// Weighted moments of the images `(a_k, b_k)` of the sigma points: the
+/// means under `W^m`, the covariances and the cross covariance under `W^c`.
+struct Moments<const A: usize, const B: usize> {
+    mean_a: [f64; A],
+    mean_b: [f64; B],
+    cov_a: [[f64; A]; A],
+    cov_b: [[f64; B]; B],
+    cov_ab: [[f64; B]; A],
+}
+
+/// The unscented transform shared by both filter forms: `point(k)` gives the
+/// images of sigma point `k` (`0 <= k < w.count()`, `k = 0` the centre).
+///
+/// One pass, each point evaluated once and nothing stored: the sums are
+/// taken about the centre's image (`s_k = a_k - a_0`), which leaves the
+/// covariances unchanged and avoids cancellation, and
+/// `sum W^c (a - ā)(b - b̄)^T = sum W^c s t^T - m_a c_b^T - c_a m_b^T
+/// + (sum W^c) m_a m_b^T` with `m = sum W^m s`, `c = sum W^c s`.
+fn weighted_moments<const A: usize, const B: usize, P>(w: &SigmaWeights, point: P) -> Moments<A, B>
+where
+    P: Fn(usize) -> ([f64; A], [f64; B]),
+{
+    let (a0, b0) = point(0);
+    let (mut ma, mut mb) = ([0.0; A], [0.0; B]);
+    let (mut ca, mut cb) = ([0.0; A], [0.0; B]);
+    let mut saa = [[0.0; A]; A];
+    let mut sbb = [[0.0; B]; B];
+    let mut sab = [[0.0; B]; A];
+    let mut wc_sum = w.covariance(0);
+    for k in 1..w.count() {
+        let (a, b) = point(k);
+        let (wm, wc) = (w.mean(k), w.covariance(k));
+        wc_sum += wc;
+        let mut da = [0.0; A];
+        let mut db = [0.0; B];
+        for i in 0..A {
+            da[i] = a[i] - a0[i];
+            ma[i] += wm * da[i];
+            ca[i] += wc * da[i];
+        }
+        for i in 0..B {
+            db[i] = b[i] - b0[i];
+            mb[i] += wm * db[i];
+            cb[i] += wc * db[i];
+        }
+        for i in 0..A {
+            for j in 0..A {
+                saa[i][j] += wc * da[i] * da[j];
+            }
+            for j in 0..B {
+                sab[i][j] += wc * da[i] * db[j];
+            }
+        }
+        for i in 0..B {
+            for j in 0..B {
+                sbb[i][j] += wc * db[i] * db[j];
+            }
+        }
+    }
+    let centre =
+        |s: f64, mi: f64, ci: f64, mj: f64, cj: f64| s - mi * cj - ci * mj + wc_sum * mi * mj;
+    let mut m = Moments {
+        mean_a: a0,
+        mean_b: b0,
+        cov_a: [[0.0; A]; A],
+        cov_b: [[0.0; B]; B],
+        cov_ab: [[0.0; B]; A],
+    };
+    for i in 0..A {
+        m.mean_a[i] += ma[i];
+        for j in 0..A {
+            m.cov_a[i][j] = centre(saa[i][j], ma[i], ca[i], ma[j], ca[j]);
+        }
+        for j in 0..B {
+            m.cov_ab[i][j] = centre(sab[i][j], ma[i], ca[i], mb[j], cb[j]);
+        }
+    }
+    for i in 0..B {
+        m.mean_b[i] += mb[i];
+        for j in 0..B {
+            m.cov_b[i][j] = centre(sbb[i][j], mb[i], cb[i], mb[j], cb[j]);
+        }
+    }
+    m
+}
+
+/// Sigma point `k` of the additive form: the centre `x` (`k = 0`),
+/// `x + d_{k-1}` (`1 <= k <= N`) or `x - d_{k-N-1}`, with `d_j` the `j`-th
+/// column of `gamma L`.
+fn additive_point<const N: usize>(x: &[f64; N], d: &[[f64; N]; N], k: usize) -> [f64; N] {
+    let mut p = *x;
+    if k > 0 {
+        let (j, sign) = if k <= N {
+            (k - 1, 1.0)
+        } else {
+            (k - N - 1, -1.0)
+        };
+        for i in 0..N {
+            p[i] += sign * d[j][i];
+        }
+    }
+    p
+}
+
+/// A finite initial state with a symmetric positive semi-definite covariance.
+fn check_initial<const N: usize>(x0: &[f64; N], p0: &[[f64; N]; N]) -> Result<(), EstimatorError> {
+    if let Some(v) = x0.iter().find(|v| !v.is_finite()) {
+        return Err(EstimatorError::NonFiniteInput {
+            what: "initial state",
+            value: *v,
+        });
+    }
+    check_square(p0, "initial state")
+}
+
+fn check_measurement<const M: usize>(z: &[f64; M]) -> Result<(), EstimatorError> {
+    match z.iter().find(|v| !v.is_finite()) {
+        Some(v) => Err(EstimatorError::NonFiniteInput {
+            what: "measurement",
+            value: *v,
+        }),
+        None => Ok(()),
+    }
+}
+
+fn residual<const M: usize>(z: &[f64; M], predicted: &[f64; M]) -> [f64; M] {
+    let mut r = [0.0; M];
+    for m in 0..M {
+        r[m] = z[m] - predicted[m];
+    }
+    r
+}
+
 // ---------------------------------------------------------------- additive
 
 /// The additive-noise unscented Kalman filter with `N` states.
@@ -444,13 +579,7 @@ impl<const N: usize> UnscentedKalmanFilter<N> {
         p0: [[f64; N]; N],
         points: MerweScaledSigmaPoints,
     ) -> Result<Self, EstimatorError> {
-        if let Some(v) = x0.iter().find(|v| !v.is_finite()) {
-            return Err(EstimatorError::NonFiniteInput {
-                what: "initial state",
-                value: *v,
-            });
-        }
-        check_square(&p0, "initial state")?;
+        check_initial(&x0, &p0)?;
         Ok(Self {
             x: x0,
             p: p0,
@@ -496,40 +625,12 @@ impl<const N: usize> UnscentedKalmanFilter<N> {
         F: Fn(&[f64; N]) -> [f64; N],
     {
         let d = self.offsets()?;
-        let w = self.weights;
-        let c = f(&self.x);
-        let mut plus = [[0.0; N]; N];
-        let mut minus = [[0.0; N]; N];
-        for j in 0..N {
-            let mut a = self.x;
-            let mut b = self.x;
-            for k in 0..N {
-                a[k] += d[j][k];
-                b[k] -= d[j][k];
+        let m = weighted_moments(&self.weights, |k| (f(&additive_point(&self.x, &d, k)), []));
+        let (xm, mut p) = (m.mean_a, m.cov_a);
+        for a in 0..N {
+            for b in 0..N {
+                p[a][b] += q[a][b];
             }
-            plus[j] = f(&a);
-            minus[j] = f(&b);
-        }
-        let mut xm = [0.0; N];
-        for k in 0..N {
-            let mut s = 0.0;
-            for j in 0..N {
-                s += plus[j][k] + minus[j][k];
-            }
-            xm[k] = w.wm0 * c[k] + w.wi * s;
-        }
-        let mut p = *q;
-        let mut add = |v: &[f64; N], wt: f64| {
-            for a in 0..N {
-                for b in 0..N {
-                    p[a][b] += wt * (v[a] - xm[a]) * (v[b] - xm[b]);
-                }
-            }
-        };
-        add(&c, w.wc0);
-        for j in 0..N {
-            add(&plus[j], w.wi);
-            add(&minus[j], w.wi);
         }
         symmetrise(&mut p);
         if !all_finite(&xm, &p) {
@@ -567,63 +668,22 @@ impl<const N: usize> UnscentedKalmanFilter<N> {
     where
         H: Fn(&[f64; N]) -> [f64; M],
     {
-        if let Some(v) = z.iter().find(|v| !v.is_finite()) {
-            return Err(EstimatorError::NonFiniteInput {
-                what: "measurement",
-                value: *v,
-            });
-        }
+        check_measurement(z)?;
         let d = self.offsets()?;
-        let w = self.weights;
-        let z0 = h(&self.x);
-        let mut zp = [[0.0; M]; N];
-        let mut zn = [[0.0; M]; N];
-        for j in 0..N {
-            let mut a = self.x;
-            let mut b = self.x;
-            for k in 0..N {
-                a[k] += d[j][k];
-                b[k] -= d[j][k];
-            }
-            zp[j] = h(&a);
-            zn[j] = h(&b);
-        }
-        let mut zm = [0.0; M];
-        for m in 0..M {
-            let mut s = 0.0;
-            for j in 0..N {
-                s += zp[j][m] + zn[j][m];
-            }
-            zm[m] = w.wm0 * z0[m] + w.wi * s;
-        }
-        let mut s = *r;
-        let mut add = |v: &[f64; M], wt: f64| {
-            for a in 0..M {
-                for b in 0..M {
-                    s[a][b] += wt * (v[a] - zm[a]) * (v[b] - zm[b]);
-                }
-            }
-        };
-        add(&z0, w.wc0);
-        for j in 0..N {
-            add(&zp[j], w.wi);
-            add(&zn[j], w.wi);
-        }
-        // Pxz = sum_j Wi d_j (zp_j - zn_j)^T (the centre point contributes 0).
-        let mut pxz = [[0.0; M]; N];
-        for j in 0..N {
-            for k in 0..N {
-                for m in 0..M {
-                    pxz[k][m] += w.wi * d[j][k] * (zp[j][m] - zn[j][m]);
-                }
+        // a = the sigma point itself, so cov_ab is P_xz and mean_a is x.
+        let m = weighted_moments(&self.weights, |k| {
+            let chi = additive_point(&self.x, &d, k);
+            (chi, h(&chi))
+        });
+        let mut s = m.cov_b;
+        for a in 0..M {
+            for b in 0..M {
+                s[a][b] += r[a][b];
             }
         }
-        let mut residual = [0.0; M];
-        for m in 0..M {
-            residual[m] = z[m] - zm[m];
-        }
+        let residual = residual(z, &m.mean_b);
         let (mut x, mut p) = (self.x, self.p);
-        let innov = kalman_correct(&mut x, &mut p, &pxz, s, residual)?;
+        let innov = kalman_correct(&mut x, &mut p, &m.cov_ab, s, residual)?;
         self.x = x;
         self.p = p;
         Ok(innov)
@@ -652,13 +712,7 @@ impl<const N: usize, const V: usize> AugmentedUkf<N, V> {
         p0: [[f64; N]; N],
         points: MerweScaledSigmaPoints,
     ) -> Result<Self, EstimatorError> {
-        if let Some(v) = x0.iter().find(|v| !v.is_finite()) {
-            return Err(EstimatorError::NonFiniteInput {
-                what: "initial state",
-                value: *v,
-            });
-        }
-        check_square(&p0, "initial state")?;
+        check_initial(&x0, &p0)?;
         points.weights(N + V + 1)?;
         Ok(Self {
             x: x0,
@@ -698,12 +752,7 @@ impl<const N: usize, const V: usize> AugmentedUkf<N, V> {
         F: Fn(&[f64; N], &[f64; V]) -> [f64; N],
         H: Fn(&[f64; N], &[f64; W]) -> [f64; M],
     {
-        if let Some(v) = z.iter().find(|v| !v.is_finite()) {
-            return Err(EstimatorError::NonFiniteInput {
-                what: "measurement",
-                value: *v,
-            });
-        }
+        check_measurement(z)?;
         let dim = N + V + W;
         let w = self.points.weights(dim)?;
         let g = w.gamma;
@@ -712,7 +761,7 @@ impl<const N: usize, const V: usize> AugmentedUkf<N, V> {
         let lw = sqrt_psd(r, "measurement noise")?;
         // Sigma point k: centre (k = 0) or +/- gamma times column j of the
         // block-diagonal square root.
-        let point = |k: usize| -> ([f64; N], [f64; M]) {
+        let m = weighted_moments(&w, |k| {
             let mut xs = self.x;
             let mut vs = [0.0; V];
             let mut ws = [0.0; W];
@@ -736,46 +785,10 @@ impl<const N: usize, const V: usize> AugmentedUkf<N, V> {
             let xf = f(&xs, &vs);
             let zk = h(&xf, &ws);
             (xf, zk)
-        };
-        let count = w.count();
-        let mut xm = [0.0; N];
-        let mut zm = [0.0; M];
-        for k in 0..count {
-            let (xf, zk) = point(k);
-            let wm = w.mean(k);
-            for i in 0..N {
-                xm[i] += wm * xf[i];
-            }
-            for m in 0..M {
-                zm[m] += wm * zk[m];
-            }
-        }
-        let mut pxx = [[0.0; N]; N];
-        let mut pzz = [[0.0; M]; M];
-        let mut pxz = [[0.0; M]; N];
-        for k in 0..count {
-            let (xf, zk) = point(k);
-            let wc = w.covariance(k);
-            for a in 0..N {
-                let da = xf[a] - xm[a];
-                for b in 0..N {
-                    pxx[a][b] += wc * da * (xf[b] - xm[b]);
-                }
-                for m in 0..M {
-                    pxz[a][m] += wc * da * (zk[m] - zm[m]);
-                }
-            }
-            for a in 0..M {
-                for b in 0..M {
-                    pzz[a][b] += wc * (zk[a] - zm[a]) * (zk[b] - zm[b]);
-                }
-            }
-        }
-        let mut residual = [0.0; M];
-        for m in 0..M {
-            residual[m] = z[m] - zm[m];
-        }
-        let innov = kalman_correct(&mut xm, &mut pxx, &pxz, pzz, residual)?;
+        });
+        let residual = residual(z, &m.mean_b);
+        let (mut xm, mut pxx) = (m.mean_a, m.cov_a);
+        let innov = kalman_correct(&mut xm, &mut pxx, &m.cov_ab, m.cov_b, residual)?;
         self.x = xm;
         self.p = pxx;
         Ok(innov)
