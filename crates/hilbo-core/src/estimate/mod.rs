@@ -29,6 +29,27 @@
 //! the virtual subject and the accuracy evaluation
 //! (`cargo run --release --example estimator_accuracy -p hilbo-core`).
 //!
+//! # Accuracy
+//!
+//! On 200 seeded synthetic conditions (seed 1: a previous cost
+//! `b ~ U(250, 450)` W known to 2 %, steps of `±U(10, 30) %`,
+//! `tau ~ U(30, 60)` s, 15 % noise, breaths every 2-3 s), the median absolute
+//! error of `c` and the coverage of the 90 % interval `mean ± 1.645 sd`
+//! (the example above prints this table, the one for `tau = 42 s`, the
+//! calibration tables and the per-subject check of the tuning):
+//!
+//! | estimator | error at 1 min | error at 2 min | 90 % coverage 1 / 2 / 3 / 5 min |
+//! |---|---|---|---|
+//! | UKF | 14.2 W (4.1 %) | 9.3 W (2.7 %) | 91.0 / 90.0 / 92.5 / 93.0 % |
+//! | UKF tuned on 10 other conditions | 13.9 W (4.1 %) | 9.3 W (2.7 %) | 91.0 / 90.0 / 94.0 / 93.5 % |
+//! | UKF without the previous estimate | 17.7 W (5.2 %) | 10.3 W (2.9 %) | 91.5 / 86.5 / 93.5 / 93.5 % |
+//! | least squares, tau = 42 s | 19.4 W (5.6 %) | 10.5 W (2.9 %) | 86.0 / 84.5 / 91.0 / 92.0 % |
+//! | mean of the last 120 s | 37.2 W (10.9 %) | 23.1 W (7.0 %) | 10.0 / 19.0 / 76.5 / 90.5 % |
+//!
+//! With 200 conditions the binomial sd of a coverage is 2.1 points; the
+//! calibration of the UKF's interval and the choice of its defaults are in
+//! [`metabolic`] (*Calibration*), the tuning's in [`tune`].
+//!
 //! # References
 //! - J. M. Brockway (1987), "Derivation of formulae used to calculate energy
 //!   expenditure in man", *Human Nutrition: Clinical Nutrition* 41, 463-471.

@@ -76,7 +76,8 @@ pub struct TuneConfig {
     pub min_samples: usize,
     /// Standard deviation of a Gaussian prior on `ln drift_cv_per_min`
     /// centred on the base configuration's drift (a penalised, maximum a
-    /// posteriori fit); `None`: plain maximum likelihood.
+    /// posteriori fit); `None`, or a base drift of zero: plain maximum
+    /// likelihood.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub drift_prior_log_sd: Option<f64>,
 }
@@ -186,13 +187,6 @@ pub fn tune(
                 allowed: "in (0, 10]",
             });
         }
-        if base.drift_cv_per_min <= 0.0 {
-            return Err(EstimatorError::InvalidConfig {
-                field: "drift_cv_per_min (the centre of the drift prior)",
-                value: base.drift_cv_per_min,
-                allowed: "> 0 when drift_prior_log_sd is set",
-            });
-        }
     }
     let min = options.min_samples.max(2);
     let used: Vec<Recording> = recordings
@@ -210,10 +204,13 @@ pub fn tune(
             drift_cv_per_min: drift,
             ..*base
         };
-        let prior = options.drift_prior_log_sd.map_or(0.0, |sd| {
-            let u = (drift / base.drift_cv_per_min).ln() / sd;
-            -0.5 * u * u
-        });
+        let prior = match options.drift_prior_log_sd {
+            Some(sd) if base.drift_cv_per_min > 0.0 => {
+                let u = (drift / base.drift_cv_per_min).ln() / sd;
+                -0.5 * u * u
+            }
+            _ => 0.0,
+        };
         predictive_log_likelihood(&cfg, &used).map_or(f64::NEG_INFINITY, |ll| ll + prior)
     };
     let base_ll = predictive_log_likelihood(base, &used).unwrap_or(f64::NEG_INFINITY);
@@ -304,6 +301,10 @@ mod tests {
             let r = tune(&base, &recordings(cv, 11), &TuneConfig::default()).unwrap();
             let got = r.config.measurement_cv;
             assert!((got / cv - 1.0).abs() < 0.2, "true cv {cv}, tuned {got}");
+            // drift-free data: the drift prior keeps the fit within a
+            // factor e of the base drift
+            let drift = r.config.drift_cv_per_min / base.drift_cv_per_min;
+            assert!(drift.ln().abs() < 1.0, "drift ratio {drift}");
             assert!(r.log_likelihood >= r.base_log_likelihood);
             assert_eq!(r.recordings, 10);
         }
@@ -330,11 +331,14 @@ mod tests {
             drift_cv_per_min: 0.0,
             ..base
         };
-        assert!(tune(&no_drift, &recordings(0.1, 1), &TuneConfig::default()).is_err());
         let ml = TuneConfig {
             drift_prior_log_sd: None,
             ..Default::default()
         };
-        assert!(tune(&no_drift, &recordings(0.1, 1), &ml).is_ok());
+        // A zero base drift cannot centre the prior: plain maximum likelihood.
+        assert_eq!(
+            tune(&no_drift, &recordings(0.1, 1), &TuneConfig::default()).unwrap(),
+            tune(&no_drift, &recordings(0.1, 1), &ml).unwrap()
+        );
     }
 }
