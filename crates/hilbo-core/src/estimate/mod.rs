@@ -48,7 +48,7 @@
 //!
 //! With 200 conditions the binomial sd of a coverage is 2.1 points; the
 //! calibration of the UKF's interval and the choice of its defaults are in
-//! [`metabolic`] (*Calibration*), the tuning's in [`tune`].
+//! [`metabolic`] (*Calibration*), the tuning's in [`tune::tune`].
 //!
 //! # References
 //! - J. M. Brockway (1987), "Derivation of formulae used to calculate energy
