@@ -243,22 +243,24 @@ pub struct Innovation<const M: usize> {
 
 // ---------------------------------------------------------------- linalg
 
-/// Lower Cholesky factor of a symmetric positive semi-definite matrix; zero
-/// pivots (relative to the diagonal scale) give zero columns.
-fn cholesky_psd<const N: usize>(a: &[[f64; N]; N]) -> Option<[[f64; N]; N]> {
-    let scale = (0..N).map(|i| a[i][i].abs()).fold(0.0, f64::max);
-    let tol = 1e-13 * scale.max(f64::MIN_POSITIVE);
+/// Lower Cholesky factor. With `zero_tol = Some(tol)` a pivot in
+/// `[-tol, tol]` gives a zero column (semi-definite matrices) and one below
+/// `-tol` fails; with `None` every pivot must be positive (strict).
+fn cholesky<const N: usize>(a: &[[f64; N]; N], zero_tol: Option<f64>) -> Option<[[f64; N]; N]> {
     let mut l = [[0.0; N]; N];
     for j in 0..N {
         let mut d = a[j][j];
         for k in 0..j {
             d -= l[j][k] * l[j][k];
         }
-        if !d.is_finite() || d < -tol {
+        if !d.is_finite() {
             return None;
         }
-        if d <= tol {
-            continue; // zero column
+        match zero_tol {
+            Some(tol) if d < -tol => return None,
+            Some(tol) if d <= tol => continue, // zero column
+            None if d <= 0.0 => return None,
+            _ => {}
         }
         let ljj = d.sqrt();
         l[j][j] = ljj;
@@ -271,6 +273,13 @@ fn cholesky_psd<const N: usize>(a: &[[f64; N]; N]) -> Option<[[f64; N]; N]> {
         }
     }
     Some(l)
+}
+
+/// Lower Cholesky factor of a symmetric positive semi-definite matrix; zero
+/// pivots (relative to the diagonal scale) give zero columns.
+fn cholesky_psd<const N: usize>(a: &[[f64; N]; N]) -> Option<[[f64; N]; N]> {
+    let scale = (0..N).map(|i| a[i][i].abs()).fold(0.0, f64::max);
+    cholesky(a, Some(1e-13 * scale.max(f64::MIN_POSITIVE)))
 }
 
 /// [`cholesky_psd`] with an escalating diagonal jitter.
@@ -299,26 +308,7 @@ fn sqrt_psd<const N: usize>(
 
 /// Strict Cholesky (for the innovation covariance that is solved with).
 fn cholesky_pd<const M: usize>(a: &[[f64; M]; M]) -> Option<[[f64; M]; M]> {
-    let mut l = [[0.0; M]; M];
-    for j in 0..M {
-        let mut d = a[j][j];
-        for k in 0..j {
-            d -= l[j][k] * l[j][k];
-        }
-        if !(d > 0.0 && d.is_finite()) {
-            return None;
-        }
-        let ljj = d.sqrt();
-        l[j][j] = ljj;
-        for i in (j + 1)..M {
-            let mut s = a[i][j];
-            for k in 0..j {
-                s -= l[i][k] * l[j][k];
-            }
-            l[i][j] = s / ljj;
-        }
-    }
-    Some(l)
+    cholesky(a, None)
 }
 
 /// Solve `L y = b` (forward substitution).
