@@ -103,7 +103,7 @@ pub struct EstimatorSpec {
     /// (default 0.15).
     pub measurement_cv: f64,
     /// Process noise `P_v` as a drift per sqrt(minute), in [0, 1]
-    /// (default 0.01).
+    /// (default 0.003).
     pub drift_cv_per_min: f64,
     /// Prior median of the time constant `tau` (s), in [5, 300] (default 42).
     pub tau_s: f64,
