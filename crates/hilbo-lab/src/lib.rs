@@ -9,6 +9,7 @@
 pub mod breaths;
 pub mod clock;
 pub mod config;
+pub mod dashboard;
 pub mod device;
 pub mod engine;
 pub mod journal;

@@ -72,6 +72,7 @@ use crate::config::{CheckedExperiment, Condition};
 use crate::device::{DeviceCommand, ProfileParams};
 
 mod serde_nan;
+pub mod view;
 
 /// The session phase.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -7,6 +7,7 @@ use anyhow::Context;
 
 use hilbo_lab::clock::Speed;
 use hilbo_lab::config::ExperimentConfig;
+use hilbo_lab::dashboard::{Dashboard, DashboardOptions};
 use hilbo_lab::device::DeviceTarget;
 use hilbo_lab::engine::{Action, Engine, Event, Summary};
 use hilbo_lab::journal::SessionMeta;
@@ -44,6 +45,49 @@ pub struct Args {
     /// Print the summary as JSON (no progress lines).
     #[arg(long)]
     json: bool,
+    /// Serve the dashboard on this address (default 127.0.0.1:8470, or a
+    /// free port if that one is taken). Off loopback it needs the printed token.
+    #[arg(long, value_name = "IP:PORT", conflicts_with = "no_dashboard")]
+    dashboard: Option<std::net::SocketAddr>,
+    /// Do not serve the dashboard.
+    #[arg(long)]
+    no_dashboard: bool,
+}
+
+/// Start the dashboard and say where it is (on stderr under `--json`).
+fn start_dashboard(args: &Args) -> anyhow::Result<Option<Dashboard>> {
+    if args.no_dashboard {
+        return Ok(None);
+    }
+    let options = match args.dashboard {
+        Some(addr) => DashboardOptions {
+            addr,
+            fall_back: false,
+        },
+        None => DashboardOptions::default(),
+    };
+    let d = Dashboard::start(&options)?;
+    let say = |line: String| {
+        if args.json {
+            eprintln!("{line}")
+        } else {
+            println!("{line}")
+        }
+    };
+    if let Some(taken) = d.fell_back_from() {
+        say(format!(
+            "dashboard: {taken} is taken, listening on {} instead",
+            d.local_addr()
+        ));
+    }
+    say(format!("dashboard: {}", d.url()));
+    if let Some(t) = d.token() {
+        say(format!(
+            "dashboard: listening on {}; every request needs the token {t}",
+            d.local_addr()
+        ));
+    }
+    Ok(Some(d))
 }
 
 fn fmt_setting(x: &[f64]) -> String {
@@ -199,11 +243,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             progress(e, ev, a)
         }
     };
-    let summary = run_virtual(config, &options, None, &mut observer)?;
+    let dashboard = start_dashboard(&args)?;
+    let summary = match &dashboard {
+        Some(d) => run_virtual(config, &options, None, &mut d.hooks(&mut observer))?,
+        None => run_virtual(config, &options, None, &mut observer)?,
+    };
     if json {
         print_json(&summary)?;
     } else {
         print_summary(&summary);
+    }
+    if let Some(d) = &dashboard {
+        // The page shows the final state; an operator at a terminal keeps it
+        // until Ctrl-C, a script or a test (no terminal on stdin) exits now.
+        d.finish();
+        if std::io::IsTerminal::is_terminal(&std::io::stdin()) {
+            eprintln!(
+                "the session is over; the dashboard stays at {} until Ctrl-C",
+                d.url()
+            );
+            d.serve_until_ctrl_c()?;
+        }
     }
     Ok(())
 }
