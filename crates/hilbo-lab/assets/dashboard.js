@@ -75,7 +75,7 @@
         { label: "+2σ*", stroke: band(C.orange, 0.3), width: 1, points: { show: false } },
         { label: "−2σ*", stroke: band(C.orange, 0.3), width: 1, points: { show: false } }],
       bands: [{ series: [3, 4], fill: band(C.blue, 0.14) }, { series: [6, 7], fill: band(C.orange, 0.2) }],
-    }, data, 300);
+    }, data, 330);
     setData("current", data);
   }
 
@@ -209,6 +209,7 @@
     const banner = $("banner");
     let status = "running", cls = "status", btxt = null, bcls = "";
     if (ph === "done") { status = "session over"; btxt = "The session is over." + (STATIC ? "" : " This page shows its final state."); bcls = "done"; }
+    else if (STATIC) { status = "journal ends here"; btxt = "This journal ends before the session finished (interrupted); hilbo run --resume continues it."; bcls = "done"; }
     else if (ph === "idle") status = "waiting for the session";
     else if (state.paused) { status = "PAUSED"; cls += " paused"; btxt = "PAUSED — zero assistance. Press Resume to continue; the evaluation then restarts its estimate."; bcls = "paused"; }
     else if (cur && cur.held) { status = "HELD: " + cur.held.replace("_", " "); cls += " alarm"; btxt = "Evaluation held (" + cur.held.replace("_", " ") + "): zero assistance until it clears."; bcls = "alarm"; }
@@ -252,7 +253,13 @@
     const dec = $("cur-decision");
     if (n > 0 && cur.phase === "optimisation") {
       const sv = cur.statistic[n - 1], tv = cur.threshold[n - 1];
-      dec.textContent = num(sv, 2) + " vs " + num(tv, 2);
+      const kind = state.session ? state.session.rule_kind : "";
+      // Gittins continues above its threshold, sigma-offset below it.
+      const crossed = kind === "gittins" ? sv <= tv : kind === "offset" ? sv > tv : false;
+      const early = n < (state.session ? state.session.min_breaths : 0);
+      dec.innerHTML = "";
+      dec.append(num(sv, 2) + " vs " + num(tv, 2),
+        el("small", null, early ? " · too early to stop" : crossed ? " · crossed" : " · continue"));
       dec.className = "big";
     } else if (cur) {
       dec.textContent = cur.phase === "exploration" ? "full window" : cur.phase === "validation" ? "fixed duration" : "–";
@@ -408,7 +415,7 @@
   wire();
   if (STATIC) {
     $("controls-card").classList.add("hidden");
-    $("conn").textContent = "report of a finished session";
+    $("conn").textContent = "report from the journal";
     render(STATIC);
   } else {
     const q = TOKEN ? "?token=" + encodeURIComponent(TOKEN) : "";
