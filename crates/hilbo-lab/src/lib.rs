@@ -12,6 +12,7 @@ pub mod config;
 pub mod device;
 pub mod engine;
 pub mod journal;
+pub mod mcmc_proposer;
 pub mod runner;
 pub mod source;
 pub mod virtual_source;

@@ -65,7 +65,8 @@ use hilbo_core::estimate::{
 };
 use hilbo_core::optimizer::{Incumbent, Optimizer, OptimizerParams, OptimizerState, Proposal};
 use hilbo_core::stopping::{
-    CheckedRuleConfig, ExplorationTraces, GittinsCache, StopReason, StoppingRule,
+    CheckedRuleConfig, ExplorationTraces, GittinsCache, RuleConfig, RuleKind, StopReason,
+    StoppingRule, ThresholdSpec,
 };
 
 use crate::config::{CheckedExperiment, Condition};
@@ -515,8 +516,70 @@ pub struct Snapshot {
     pub breaths_rejected: usize,
     /// Malformed lines.
     pub malformed: usize,
-    /// The stopping rule's threshold per step, if it is adaptive.
-    pub rule: String,
+    /// The stopping rule in force.
+    pub rule: RuleView,
+}
+
+/// The stopping rule in force, for display: after an adaptive exploration
+/// phase (Algorithm 2) the per-step thresholds that replaced the configured
+/// one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RuleView {
+    /// `gittins`, `offset` or `fixed`.
+    pub kind: RuleKind,
+    /// The constant threshold: Gittins `T` (a measurement is a success when
+    /// `PI > T`) or offset `K`; `None` for the fixed window or when only
+    /// per-step thresholds apply.
+    pub threshold: Option<f64>,
+    /// Per-step thresholds in force (Gittins `V_i` or offset `K_i`; entry `i`
+    /// applies after measurement `i + 1`), if any.
+    pub per_step: Option<Vec<f64>>,
+    /// Whether the config asks for adaptive thresholds.
+    pub adaptive: bool,
+    /// Maximum measurements `N`.
+    pub max_measurements: usize,
+    /// No stop on the threshold before this many measurements.
+    pub min_measurements: usize,
+}
+
+impl RuleView {
+    fn new(rule: &CheckedRuleConfig, adaptive: bool) -> Self {
+        let split = |t: &ThresholdSpec| match t {
+            ThresholdSpec::Constant(v) => (Some(*v), None),
+            ThresholdSpec::PerStep(v) => (None, Some(v.clone())),
+        };
+        let (kind, threshold, per_step, n, m) = match rule.to_config() {
+            RuleConfig::Fixed(c) => (RuleKind::Fixed, None, None, c.max_measurements, 1),
+            RuleConfig::SigmaOffset(c) => {
+                let (k, per) = split(&c.offset);
+                (
+                    RuleKind::Offset,
+                    k,
+                    per,
+                    c.max_measurements,
+                    c.min_measurements,
+                )
+            }
+            RuleConfig::Gittins(c) => {
+                let per = c.index_threshold.as_ref().and_then(|t| split(t).1);
+                (
+                    RuleKind::Gittins,
+                    Some(c.success_threshold),
+                    per,
+                    c.max_measurements,
+                    c.min_measurements,
+                )
+            }
+        };
+        Self {
+            kind,
+            threshold,
+            per_step,
+            adaptive,
+            max_measurements: n,
+            min_measurements: m,
+        }
+    }
 }
 
 /// Why the engine could not be built.
@@ -1450,10 +1513,30 @@ impl Engine {
             breaths_accepted: report.accepted,
             breaths_rejected: report.rejected_total(),
             malformed: self.malformed,
-            rule: format!("{:?}", self.rule_config.to_config()),
+            rule: RuleView::new(&self.rule_config, self.config.raw().stopping.adaptive),
         }
     }
 }
 
 #[cfg(test)]
 mod tests;
+
+#[cfg(test)]
+mod rule_view_tests {
+    use super::*;
+    use crate::config::ExperimentConfig;
+
+    #[test]
+    fn the_snapshot_describes_the_rule_as_data() {
+        let engine = Engine::new(ExperimentConfig::default().check().unwrap()).unwrap();
+        let rule = engine.snapshot().rule;
+        assert_eq!(rule.kind, RuleKind::Gittins);
+        assert_eq!(rule.threshold, Some(0.35));
+        assert_eq!(rule.per_step, None);
+        assert!(!rule.adaptive);
+        assert_eq!(rule.max_measurements, 45);
+        let v = serde_json::to_value(&rule).unwrap();
+        assert_eq!(v["kind"], "gittins");
+        assert_eq!(serde_json::from_value::<RuleView>(v).unwrap(), rule);
+    }
+}

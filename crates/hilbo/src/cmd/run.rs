@@ -9,8 +9,12 @@ use hilbo_lab::clock::Speed;
 use hilbo_lab::config::ExperimentConfig;
 use hilbo_lab::device::DeviceTarget;
 use hilbo_lab::engine::{Action, Engine, Event, Summary};
-use hilbo_lab::journal::SessionMeta;
-use hilbo_lab::runner::{DEFAULT_JOURNAL, RunOptions, run_virtual};
+use hilbo_lab::journal::{Journal, SessionMeta};
+use hilbo_lab::mcmc_proposer::McmcProposer;
+use hilbo_lab::runner::{
+    BackgroundProposer, DEFAULT_JOURNAL, RunOptions, SessionHooks, run_external, run_virtual,
+};
+use hilbo_lab::source::{SourceOptions, SourceSpec};
 
 use crate::output::print_json;
 
@@ -29,15 +33,21 @@ pub struct Args {
     /// Resume the session in this journal.
     #[arg(long, conflicts_with_all = ["config", "seed", "budget_min"])]
     resume: Option<PathBuf>,
-    /// Breath source: `virtual` (the virtual subject).
-    #[arg(long, default_value = "virtual")]
-    source: String,
+    /// Breath source: `virtual` (the virtual subject), `tcp://127.0.0.1:PORT`
+    /// (a cart bridge sends CSV or JSON lines; port 0: any free port, printed
+    /// on stderr) or `file:PATH` (a replay). Default: `virtual`, or on
+    /// `--resume` the journaled session's source.
+    #[arg(long)]
+    source: Option<String>,
     /// Device: `sim` or `udp://HOST:PORT[?mode=raw|framed]`.
     #[arg(long, default_value = "sim")]
     device: String,
-    /// Simulated clock speed: a factor (`60`, `1` = real time) or `max`.
-    #[arg(long, default_value = "60")]
-    speed: String,
+    /// Speed: a factor (`60`, `1` = real time) or `max`. Virtual subject:
+    /// the simulated clock (default 60). File replay: the pacing of the
+    /// breaths (default `max`). TCP: how much faster than real time the
+    /// cart runs, for silence detection only (default 1).
+    #[arg(long)]
+    speed: Option<String>,
     /// Optimisation budget in minutes (overrides the config's).
     #[arg(long)]
     budget_min: Option<f64>,
@@ -51,9 +61,21 @@ fn fmt_setting(x: &[f64]) -> String {
     format!("[{}]", v.join(", "))
 }
 
-fn progress(engine: &Engine, _event: &Event, actions: &[Action]) {
+fn progress(engine: &Engine, event: &Event, actions: &[Action]) {
+    if let Event::Malformed { reason, .. } = event {
+        println!(
+            "[{:>7.1} min] malformed {reason}",
+            engine.snapshot().time_s / 60.0
+        );
+    }
     for a in actions {
         match a {
+            Action::BreathRejected { time_s, reason } => {
+                println!(
+                    "[{:>7.1} min] breath at {time_s} s rejected: {reason}",
+                    engine.snapshot().time_s / 60.0
+                )
+            }
             Action::PhaseChanged { to, time_s, .. } => {
                 println!("[{:>7.1} min] phase -> {to:?}", time_s / 60.0)
             }
@@ -130,33 +152,41 @@ fn print_summary(s: &Summary) {
     }
 }
 
-/// Run `hilbo run`.
-pub fn run(args: Args) -> anyhow::Result<()> {
-    if args.source != "virtual" {
-        anyhow::bail!(
-            "--source {}: only the virtual subject (`virtual`) is wired into `hilbo run` in this build",
-            args.source
-        );
-    }
-    let speed = Speed::parse(&args.speed).with_context(|| format!("--speed {}", args.speed))?;
-    let device =
-        DeviceTarget::parse(&args.device).with_context(|| format!("--device {}", args.device))?;
-    let mut config = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            ExperimentConfig::from_toml(&text).with_context(|| format!("in {}", path.display()))?
+/// What `hilbo run` shows: progress lines on stdout (none with `--json`),
+/// transport notices on stderr.
+struct Console {
+    json: bool,
+}
+
+impl SessionHooks for Console {
+    fn observe(&mut self, engine: &Engine, event: &Event, actions: &[Action], live: bool) {
+        if live && !self.json {
+            progress(engine, event, actions)
         }
-        None => ExperimentConfig::default(),
-    };
-    if let Some(seed) = args.seed {
-        config.seed = seed;
     }
-    if let Some(b) = args.budget_min {
-        config.budget_min = b;
+
+    fn notice(&mut self, message: &str) {
+        eprintln!("hilbo run: {message}");
     }
-    // Check before touching the journal, so a bad config leaves no file.
-    config.clone().check()?;
+}
+
+/// The hooks of a session (progress lines, operator input).
+fn build_hooks(args: &Args) -> Box<dyn SessionHooks> {
+    Box::new(Console { json: args.json })
+}
+
+/// The source, config and proposer of a session.
+struct Plan {
+    source_text: String,
+    source: SourceSpec,
+    speed: Speed,
+    speed_text: String,
+    config: ExperimentConfig,
+    journal: PathBuf,
+    resume: bool,
+}
+
+fn plan(args: &Args) -> anyhow::Result<Plan> {
     let (journal, resume) = match &args.resume {
         Some(p) => (p.clone(), true),
         None => {
@@ -170,37 +200,110 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             (args.journal.clone(), false)
         }
     };
-    let options = RunOptions {
+    let (config, journaled_source) = if resume {
+        let j = Journal::open_read_only(&journal)
+            .with_context(|| format!("opening {}", journal.display()))?;
+        let config: ExperimentConfig = j
+            .config()
+            .with_context(|| format!("reading the config of {}", journal.display()))?;
+        let source = Some(j.info().meta.source.clone()).filter(|s| !s.is_empty());
+        (config, source)
+    } else {
+        let mut config = match &args.config {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                ExperimentConfig::from_toml(&text)
+                    .with_context(|| format!("in {}", path.display()))?
+            }
+            None => ExperimentConfig::default(),
+        };
+        if let Some(seed) = args.seed {
+            config.seed = seed;
+        }
+        if let Some(b) = args.budget_min {
+            config.budget_min = b;
+        }
+        (config, None)
+    };
+    let source_text = args
+        .source
+        .clone()
+        .or(journaled_source)
+        .unwrap_or_else(|| "virtual".into());
+    let default_speed = if source_text.starts_with("tcp://") {
+        "1"
+    } else if source_text.starts_with("file:") {
+        "max"
+    } else {
+        "60"
+    };
+    let speed_text = args.speed.clone().unwrap_or_else(|| default_speed.into());
+    let speed = Speed::parse(&speed_text).with_context(|| format!("--speed {speed_text}"))?;
+    let source = SourceSpec::parse_with(
+        &source_text,
+        &SourceOptions {
+            pacing: speed,
+            ..SourceOptions::default()
+        },
+    )
+    .with_context(|| format!("--source {source_text}"))?;
+    Ok(Plan {
+        source_text,
+        source,
         speed,
-        journal: Some(journal.clone()),
+        speed_text,
+        config,
+        journal,
         resume,
+    })
+}
+
+/// Run `hilbo run`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let device =
+        DeviceTarget::parse(&args.device).with_context(|| format!("--device {}", args.device))?;
+    let plan = plan(&args)?;
+    // Check before touching the journal, so a bad config leaves no file.
+    let checked = plan.config.clone().check()?;
+    let mut mcmc = checked
+        .raw()
+        .mcmc
+        .then(|| McmcProposer::from_experiment(&checked));
+    let proposer = mcmc.as_mut().map(|p| p as &mut dyn BackgroundProposer);
+    let options = RunOptions {
+        speed: plan.speed,
+        journal: Some(plan.journal.clone()),
+        resume: plan.resume,
         device,
         meta: SessionMeta {
             program: format!("hilbo {}", env!("CARGO_PKG_VERSION")),
-            source: args.source.clone(),
+            source: plan.source_text.clone(),
             device: args.device.clone(),
-            seed: Some(config.seed),
+            seed: Some(plan.config.seed),
             note: None,
         },
         ..RunOptions::default()
     };
     if !args.json {
+        let who = match plan.source {
+            SourceSpec::Virtual => format!("virtual subject (seed {})", plan.config.seed),
+            _ => format!("source {} (seed {})", plan.source_text, plan.config.seed),
+        };
         println!(
-            "hilbo run: virtual subject (seed {}), device {}, speed {}, journal {}",
-            config.seed,
+            "hilbo run: {who}, device {}, speed {}, MCMC {}, journal {}",
             args.device,
-            args.speed,
-            journal.display()
+            plan.speed_text,
+            if checked.raw().mcmc { "on" } else { "off" },
+            plan.journal.display()
         );
     }
-    let json = args.json;
-    let mut observer = |e: &Engine, ev: &Event, a: &[Action]| {
-        if !json {
-            progress(e, ev, a)
-        }
+    let mut hooks = build_hooks(&args);
+    let summary = match &plan.source {
+        SourceSpec::Virtual => run_virtual(plan.config, &options, proposer, hooks.as_mut())?,
+        spec => run_external(plan.config, &options, spec, proposer, hooks.as_mut())?,
     };
-    let summary = run_virtual(config, &options, None, &mut observer)?;
-    if json {
+    if args.json {
         print_json(&summary)?;
     } else {
         print_summary(&summary);

@@ -36,3 +36,116 @@ pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
 pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
+
+/// A `hilbo` process running in the background: its standard error lines
+/// arrive on a channel, its standard output is collected.
+pub struct Running {
+    /// The process.
+    pub child: std::process::Child,
+    lines: std::sync::mpsc::Receiver<String>,
+    stdout: Option<std::thread::JoinHandle<String>>,
+    /// Standard error lines taken so far.
+    pub stderr_seen: Vec<String>,
+}
+
+/// Start `hilbo` with `args` in `dir`.
+pub fn spawn(dir: &Path, args: &[&str]) -> Running {
+    use std::io::{BufRead, Read};
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hilbo"))
+        .current_dir(dir)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the hilbo binary starts");
+    let err = child.stderr.take().expect("piped stderr");
+    let (tx, lines) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(err).lines() {
+            let Ok(line) = line else { break };
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let mut out = child.stdout.take().expect("piped stdout");
+    let stdout = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = out.read_to_string(&mut s);
+        s
+    });
+    Running {
+        child,
+        lines,
+        stdout: Some(stdout),
+        stderr_seen: Vec::new(),
+    }
+}
+
+impl Running {
+    /// The first standard error line containing `needle` (waiting at most
+    /// `timeout`).
+    pub fn wait_line(&mut self, needle: &str, timeout: std::time::Duration) -> Option<String> {
+        let end = std::time::Instant::now() + timeout;
+        loop {
+            let left = end.checked_duration_since(std::time::Instant::now())?;
+            match self.lines.recv_timeout(left) {
+                Ok(l) => {
+                    self.stderr_seen.push(l.clone());
+                    if l.contains(needle) {
+                        return Some(l);
+                    }
+                }
+                Err(_) => return None,
+            }
+        }
+    }
+
+    /// The TCP address the breath source listens on (from its stderr line).
+    pub fn listen_addr(&mut self) -> std::net::SocketAddr {
+        let line = self
+            .wait_line(
+                "listening for breaths on tcp://",
+                std::time::Duration::from_secs(120),
+            )
+            .expect("the source prints its address");
+        let addr = line
+            .rsplit("tcp://")
+            .next()
+            .expect("an address after tcp://");
+        addr.trim().parse().expect("a socket address")
+    }
+
+    /// Wait for the exit; (success, stdout, all stderr).
+    pub fn finish(mut self) -> (bool, String, String) {
+        let status = self.child.wait().expect("the process ends");
+        let out = self
+            .stdout
+            .take()
+            .map(|h| h.join().unwrap_or_default())
+            .unwrap_or_default();
+        while let Ok(l) = self.lines.recv_timeout(std::time::Duration::from_secs(5)) {
+            self.stderr_seen.push(l);
+        }
+        (status.success(), out, self.stderr_seen.join("\n"))
+    }
+}
+
+/// A small, quick experiment for session tests (about 2.5 min of
+/// exploration and break, then `budget_min` of optimisation).
+pub fn small_experiment(seed: u64, budget_min: f64, extra: &str) -> String {
+    format!(
+        "seed = {seed}\nexploration = 2\nmax_breaths = 12\nmin_breaths = 3\nmax_seconds = 60.0\nbreak_min = 0.5\nbudget_min = {budget_min}\n{extra}\n[estimator]\ntune = false\n"
+    )
+}
+
+/// Run `hilbo` with `args` in `dir`.
+pub fn hilbo_in(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_hilbo"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .expect("the hilbo binary runs")
+}

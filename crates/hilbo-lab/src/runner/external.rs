@@ -1,0 +1,556 @@
+//! The external-source runner: a cart bridge over TCP or a file replay.
+//!
+//! # Session clock
+//!
+//! Session time is the cart's clock, the breath timestamps
+//! ([`CartClock`]). The session starts ([`Event::Start`]) at the timestamp
+//! of the first breath with a finite time, so a cart whose clock was already
+//! running does not start the session with a long gap. A recorded or
+//! simulated cart may run faster than real time: nothing in the engine
+//! waits on the wall clock.
+//!
+//! # Ticks and silence
+//!
+//! Ticks fall on the grid `t_start + k tick_s` of session time, from two
+//! places, whichever comes first:
+//!
+//! - the cart's timestamps: before a breath at `t`, a tick for every grid
+//!   point below `t` not yet ticked (at most [`MAX_CATCH_UP_TICKS`]; a
+//!   longer jump keeps the last ones). A gap in the timestamps is thus seen
+//!   as silence even in a replay at `--speed max`;
+//! - the wall clock, while the cart says nothing: the session time is
+//!   extrapolated as `t_last + s * wall time since the last breath`, where
+//!   `s` is the speed factor (1 for a real cart over TCP, the pacing factor
+//!   of a paced file replay), and every grid point it passes is ticked. No
+//!   wall ticks at `--speed max`.
+//!
+//! Either way a tick carries its grid time, so the sequence of events does
+//! not depend on which of the two produced it as long as the cart keeps
+//! breathing; a real silence (no breath for `silence_s`) raises the engine's
+//! "cart silent" alarm with zero assistance, and the evaluation restarts
+//! when breaths return.
+//!
+//! # Lines
+//!
+//! A line that is not a breath becomes an [`Event::Malformed`] (journaled,
+//! counted). Every breath goes to the engine, whose breath filter rejects a
+//! NaN, an implausible gas value or ratio, a duplicate or backwards time with
+//! a reason (journaled in the `breaths` table). Bridge connections and
+//! disconnections are shown through [`SessionHooks::notice`].
+//!
+//! # End of a file
+//!
+//! A file replay ends the session when the file ends: if the engine is not
+//! done yet, an operator [`OperatorCommand::Stop`] is journaled at the last
+//! session time (the running evaluation is finished and told if it has
+//! enough breaths, the summary is built). A TCP source does not end; the
+//! session ends with the budget or an operator stop.
+//!
+//! # Background proposals
+//!
+//! With `--speed max` a file replay runs under the simulated-time rule of
+//! the virtual runner: the proposal requested at session time `t` is
+//! computed at once and delivered before the first event at or after
+//! `t + mcmc_compute_s`, so the replay is exact. Otherwise (a live cart, a
+//! paced replay) the proposal is computed on a worker thread and delivered as
+//! an [`Event::BackgroundProposal`] when it is done; it is journaled, so a
+//! resume replays it where it happened.
+//!
+//! # Resume
+//!
+//! The journal is replayed into a fresh engine, the device gets the command
+//! the engine believes is current, and the session continues with the
+//! source. A file replay skips the lines already journaled (each breath or
+//! malformed line is one event), so a killed replay resumes where it was;
+//! a TCP bridge simply reconnects (breaths it sends again are rejected as
+//! duplicate or backwards by the filter).
+
+use std::collections::VecDeque;
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use hilbo_core::optimizer::{OptimizerState, Proposal};
+
+use crate::clock::{CartClock, CartStep, Speed};
+use crate::config::ExperimentConfig;
+use crate::engine::{Engine, Event, OperatorCommand, Phase, Summary};
+use crate::source::{ExternalSource, SourceItem, SourceSpec};
+
+use super::{BackgroundProposer, Loop, RunError, RunOptions, SessionHooks, open_journal};
+
+/// The longest wall-clock wait between two polls of the operator.
+pub const POLL: Duration = Duration::from_millis(50);
+
+/// Most ticks inserted before one breath (a jump in the cart's clock).
+pub const MAX_CATCH_UP_TICKS: usize = 200;
+
+type JobTx = mpsc::Sender<(u64, OptimizerState)>;
+type ResultRx = tokio::sync::mpsc::UnboundedReceiver<(u64, Option<Proposal>)>;
+
+/// Run a session whose breaths come from a cart bridge (TCP) or a file
+/// replay (see the module documentation). `hooks` see every event (replayed
+/// ones with `live = false`), are polled for operator commands at least
+/// every 50 ms of wall time, and are told the TCP address the source
+/// listens on (`listening for breaths on tcp://...`).
+///
+/// # Errors
+/// [`RunError`] for a bad config, a journal, device, source or resume
+/// failure; [`RunError::Source`] with [`crate::source::SourceError::NotExternal`]
+/// for [`SourceSpec::Virtual`].
+pub fn run_external(
+    config: ExperimentConfig,
+    options: &RunOptions,
+    source: &SourceSpec,
+    proposer: Option<&mut dyn BackgroundProposer>,
+    hooks: &mut dyn SessionHooks,
+) -> Result<Summary, RunError> {
+    if matches!(source, SourceSpec::Virtual) {
+        return Err(crate::source::SourceError::NotExternal.into());
+    }
+    let (config, journal, replay) = open_journal(config, options)?;
+    let checked = config.check()?;
+    let device = options.device.open(checked.guard().clone())?;
+    let engine = Engine::new(checked)?;
+    let is_file = matches!(source, SourceSpec::File(_));
+    let simulated_background = is_file && options.speed == Speed::Max;
+    let mut lp = Loop::new(engine, None, device, journal, proposer.is_some());
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(RunError::Runtime)?;
+    // A file is paced here, not by the source, so that a resume can skip the
+    // journaled lines at once.
+    let source = match source {
+        SourceSpec::File(c) => SourceSpec::File(c.clone().with_pacing(Speed::Max)),
+        other => other.clone(),
+    };
+    let mut state = State::new(options, is_file);
+    state.replay(&mut lp, &replay, hooks)?;
+    match proposer {
+        Some(p) if !simulated_background => std::thread::scope(|scope| {
+            let (job_tx, job_rx) = mpsc::channel::<(u64, OptimizerState)>();
+            let (res_tx, res_rx) = tokio::sync::mpsc::unbounded_channel();
+            scope.spawn(move || worker(p, job_rx, res_tx));
+            let mut bg = Background::Worker {
+                jobs: job_tx,
+                results: res_rx,
+                submitted: None,
+            };
+            let r = rt.block_on(state.run(&mut lp, &source, &mut bg, hooks));
+            if lp.pending.is_some() {
+                hooks.notice("waiting for the background proposal in progress to finish");
+            }
+            drop(bg);
+            r
+        }),
+        Some(p) => {
+            let mut bg = Background::Simulated(p);
+            rt.block_on(state.run(&mut lp, &source, &mut bg, hooks))
+        }
+        None => rt.block_on(state.run(&mut lp, &source, &mut Background::None, hooks)),
+    }?;
+    lp.finish(options.journal.as_deref())
+}
+
+/// Compute proposals for the latest job sent (older queued jobs are
+/// superseded) until the sender is dropped.
+fn worker(
+    proposer: &mut dyn BackgroundProposer,
+    jobs: mpsc::Receiver<(u64, OptimizerState)>,
+    results: tokio::sync::mpsc::UnboundedSender<(u64, Option<Proposal>)>,
+) {
+    while let Ok(mut job) = jobs.recv() {
+        while let Ok(newer) = jobs.try_recv() {
+            job = newer;
+        }
+        let p = proposer.propose(&job.1);
+        if results.send((job.0, p)).is_err() {
+            return;
+        }
+    }
+}
+
+enum Background<'a> {
+    None,
+    /// Computed at once, delivered at `t + mcmc_compute_s` session time.
+    Simulated(&'a mut dyn BackgroundProposer),
+    /// Computed on a worker thread.
+    Worker {
+        jobs: JobTx,
+        results: ResultRx,
+        submitted: Option<u64>,
+    },
+}
+
+struct State {
+    tick_s: f64,
+    /// Session seconds per wall second for silence (None: no wall ticks).
+    wall_factor: Option<f64>,
+    /// Pacing of a file replay (None: as fast as read).
+    pacing: Option<f64>,
+    is_file: bool,
+    cart: CartClock,
+    started: bool,
+    next_tick: f64,
+    last_breath_wall: Instant,
+    /// File lines to skip on resume (breaths and malformed lines journaled).
+    skip: u64,
+    /// File pacing anchor: (first cart time, its wall time, latest time).
+    schedule: Option<(f64, Instant, f64)>,
+    /// An item read but not yet due.
+    held: VecDeque<(SourceItem, Option<Instant>)>,
+}
+
+impl State {
+    fn new(options: &RunOptions, is_file: bool) -> Self {
+        let factor = match options.speed {
+            Speed::Factor(f) => Some(f.get()),
+            Speed::Max => None,
+        };
+        Self {
+            tick_s: options.tick_s.max(0.1),
+            wall_factor: factor,
+            pacing: if is_file { factor } else { None },
+            is_file,
+            cart: CartClock::new(),
+            started: false,
+            next_tick: f64::INFINITY,
+            last_breath_wall: Instant::now(),
+            skip: 0,
+            schedule: None,
+            held: VecDeque::new(),
+        }
+    }
+
+    fn replay(
+        &mut self,
+        lp: &mut Loop,
+        events: &[(u64, Event)],
+        hooks: &mut dyn SessionHooks,
+    ) -> Result<(), RunError> {
+        let tick_s = self.tick_s;
+        lp.replay(events, hooks, |_, ev| {
+            match ev {
+                Event::Start { time_s } => {
+                    self.started = true;
+                    self.next_tick = time_s + tick_s;
+                }
+                Event::Tick { time_s } => self.next_tick = time_s + tick_s,
+                Event::Breath { time_s, .. } => {
+                    self.cart.observe(*time_s);
+                    self.skip += 1;
+                }
+                Event::Malformed { .. } => self.skip += 1,
+                _ => {}
+            }
+            Ok(())
+        })?;
+        if !events.is_empty() && lp.engine.phase() != Phase::Done {
+            lp.resend_current(hooks);
+        }
+        if !self.is_file {
+            self.skip = 0;
+        }
+        self.last_breath_wall = Instant::now();
+        Ok(())
+    }
+
+    async fn run(
+        &mut self,
+        lp: &mut Loop,
+        spec: &SourceSpec,
+        bg: &mut Background<'_>,
+        hooks: &mut dyn SessionHooks,
+    ) -> Result<(), RunError> {
+        if lp.engine.phase() == Phase::Done {
+            return Ok(());
+        }
+        let mut source = ExternalSource::open(spec).await?;
+        if let ExternalSource::Tcp(t) = &source {
+            hooks.notice(&format!(
+                "listening for breaths on tcp://{}",
+                t.local_addr()
+            ));
+        }
+        while self.skip > 0 {
+            match source.next().await? {
+                Some(SourceItem::Breath { .. } | SourceItem::Malformed { .. }) => self.skip -= 1,
+                Some(_) => {}
+                None => break,
+            }
+        }
+        let mut ended = false;
+        while lp.engine.phase() != Phase::Done {
+            self.submit(lp, bg);
+            if let Background::Worker { results, .. } = bg {
+                while let Ok((job, p)) = results.try_recv() {
+                    self.deliver(lp, job, p, hooks)?;
+                }
+            }
+            while let Some(command) = hooks.poll_command() {
+                self.emit(
+                    lp,
+                    bg,
+                    Event::Command {
+                        time_s: lp.now,
+                        command,
+                    },
+                    hooks,
+                )?;
+            }
+            if lp.engine.phase() == Phase::Done {
+                break;
+            }
+            self.wall_ticks(lp, bg, hooks)?;
+            if ended {
+                // The file ended: finish the session.
+                hooks.notice("the breath file ended: the session is stopped");
+                let stop = Event::Command {
+                    time_s: lp.now,
+                    command: OperatorCommand::Stop,
+                };
+                self.emit(lp, bg, stop, hooks)?;
+                break;
+            }
+            // A held file item that is due.
+            if let Some((_, due)) = self.held.front() {
+                let now = Instant::now();
+                match due {
+                    Some(at) if *at > now => {
+                        tokio::time::sleep((*at - now).min(POLL)).await;
+                    }
+                    _ => {
+                        if let Some((item, _)) = self.held.pop_front() {
+                            self.item(lp, bg, item, hooks)?;
+                        }
+                    }
+                }
+                continue;
+            }
+            let worker_alive = matches!(bg, Background::Worker { .. });
+            let next = tokio::select! {
+                biased;
+                r = async {
+                    match bg {
+                        Background::Worker { results, .. } => results.recv().await,
+                        _ => None,
+                    }
+                }, if worker_alive => {
+                    if let Some((job, p)) = r {
+                        self.deliver(lp, job, p, hooks)?;
+                    }
+                    continue;
+                }
+                item = source.next() => item?,
+                _ = tokio::time::sleep(POLL) => continue,
+            };
+            match next {
+                None => ended = true,
+                Some(item) if self.is_file => {
+                    let due = self.release(&item);
+                    self.held.push_back((item, due));
+                }
+                Some(item) => self.item(lp, bg, item, hooks)?,
+            }
+        }
+        Ok(())
+    }
+
+    /// When a file item is released (None: now).
+    fn release(&mut self, item: &SourceItem) -> Option<Instant> {
+        let (SourceItem::Breath { time_s, .. }, Some(f)) = (item, self.pacing) else {
+            return None;
+        };
+        if !time_s.is_finite() {
+            return None;
+        }
+        match &mut self.schedule {
+            None => {
+                self.schedule = Some((*time_s, Instant::now(), *time_s));
+                None
+            }
+            Some((t0, w0, latest)) => {
+                if *time_s <= *latest {
+                    return None;
+                }
+                *latest = *time_s;
+                w0.checked_add(Duration::from_secs_f64(((*time_s - *t0) / f).min(1.0e7)))
+            }
+        }
+    }
+
+    fn item(
+        &mut self,
+        lp: &mut Loop,
+        bg: &mut Background<'_>,
+        item: SourceItem,
+        hooks: &mut dyn SessionHooks,
+    ) -> Result<(), RunError> {
+        match item {
+            SourceItem::Breath {
+                time_s,
+                vo2_ml_min,
+                vco2_ml_min,
+                ..
+            } => {
+                if !self.started && time_s.is_finite() {
+                    self.started = true;
+                    self.next_tick = time_s + self.tick_s;
+                    self.emit(lp, bg, Event::Start { time_s }, hooks)?;
+                } else if self.started && time_s.is_finite() {
+                    self.catch_up(lp, bg, time_s, hooks)?;
+                }
+                if matches!(
+                    self.cart.observe(time_s),
+                    CartStep::First | CartStep::Forward(_)
+                ) {
+                    self.last_breath_wall = Instant::now();
+                }
+                let breath = Event::Breath {
+                    time_s,
+                    vo2_ml_min,
+                    vco2_ml_min,
+                };
+                self.emit(lp, bg, breath, hooks)
+            }
+            SourceItem::Malformed {
+                line_number,
+                line,
+                reason,
+            } => {
+                let ev = Event::Malformed {
+                    line,
+                    reason: format!("line {line_number}: {reason}"),
+                };
+                self.emit(lp, bg, ev, hooks)
+            }
+            SourceItem::Connected { peer } => {
+                hooks.notice(&format!("cart bridge connected from {peer}"));
+                Ok(())
+            }
+            SourceItem::Disconnected { peer, reason } => {
+                hooks.notice(&format!("cart bridge {peer} disconnected: {reason}"));
+                Ok(())
+            }
+        }
+    }
+
+    /// Ticks for the grid points below a breath at `t`.
+    fn catch_up(
+        &mut self,
+        lp: &mut Loop,
+        bg: &mut Background<'_>,
+        t: f64,
+        hooks: &mut dyn SessionHooks,
+    ) -> Result<(), RunError> {
+        let gap = ((t - self.next_tick) / self.tick_s).floor();
+        if gap > MAX_CATCH_UP_TICKS as f64 {
+            self.next_tick += (gap - MAX_CATCH_UP_TICKS as f64) * self.tick_s;
+        }
+        while self.next_tick < t && lp.engine.phase() != Phase::Done {
+            let tick = Event::Tick {
+                time_s: self.next_tick,
+            };
+            self.next_tick += self.tick_s;
+            self.emit(lp, bg, tick, hooks)?;
+        }
+        Ok(())
+    }
+
+    /// Ticks for the grid points the wall clock has passed since the last
+    /// breath.
+    fn wall_ticks(
+        &mut self,
+        lp: &mut Loop,
+        bg: &mut Background<'_>,
+        hooks: &mut dyn SessionHooks,
+    ) -> Result<(), RunError> {
+        let (Some(f), true) = (self.wall_factor, self.started) else {
+            return Ok(());
+        };
+        let Some(last) = self.cart.now_s() else {
+            return Ok(());
+        };
+        let t = last + self.last_breath_wall.elapsed().as_secs_f64() * f;
+        let mut n = 0;
+        while self.next_tick <= t && lp.engine.phase() != Phase::Done && n < MAX_CATCH_UP_TICKS {
+            let tick = Event::Tick {
+                time_s: self.next_tick,
+            };
+            self.next_tick += self.tick_s;
+            n += 1;
+            self.emit(lp, bg, tick, hooks)?;
+        }
+        Ok(())
+    }
+
+    /// Journal and handle one event (and the device's follow-ups); a
+    /// simulated-time background proposal that is due comes first.
+    fn emit(
+        &mut self,
+        lp: &mut Loop,
+        bg: &mut Background<'_>,
+        event: Event,
+        hooks: &mut dyn SessionHooks,
+    ) -> Result<(), RunError> {
+        if let (Background::Simulated(p), Some(t)) = (&mut *bg, event.time_s()) {
+            if let Some((due, job, state)) = lp.pending.take() {
+                if due <= t {
+                    if let Some(proposal) = p.propose(&state) {
+                        lp.emit(Event::BackgroundProposal { job, proposal }, hooks)?;
+                        lp.drain_follow_ups(hooks)?;
+                    }
+                } else {
+                    lp.pending = Some((due, job, state));
+                }
+            }
+        }
+        lp.emit(event, hooks)?;
+        lp.drain_follow_ups(hooks)?;
+        self.submit(lp, bg);
+        Ok(())
+    }
+
+    /// Send a new background job to the worker.
+    fn submit(&mut self, lp: &Loop, bg: &mut Background<'_>) {
+        if let (
+            Background::Worker {
+                jobs, submitted, ..
+            },
+            Some((_, job, state)),
+        ) = (bg, lp.pending.as_ref())
+        {
+            if *submitted != Some(*job) {
+                *submitted = Some(*job);
+                // A send fails only if the worker is gone; MAP takes over.
+                let _ = jobs.send((*job, state.clone()));
+            }
+        }
+    }
+
+    /// A worker's result: an event if its job is still wanted.
+    fn deliver(
+        &mut self,
+        lp: &mut Loop,
+        job: u64,
+        proposal: Option<Proposal>,
+        hooks: &mut dyn SessionHooks,
+    ) -> Result<(), RunError> {
+        if lp.pending.as_ref().is_none_or(|p| p.1 != job) {
+            return Ok(());
+        }
+        lp.pending = None;
+        match proposal {
+            Some(proposal) => {
+                lp.emit(Event::BackgroundProposal { job, proposal }, hooks)?;
+                lp.drain_follow_ups(hooks)
+            }
+            None => {
+                hooks.notice(&format!(
+                    "background proposal {job} could not be computed; MAP at the next stop"
+                ));
+                Ok(())
+            }
+        }
+    }
+}
