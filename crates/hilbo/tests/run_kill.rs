@@ -119,3 +119,70 @@ fn killed_and_resumed_sessions_equal_an_uninterrupted_one() {
     assert_eq!(kd, rd, "the same decisions");
     assert_eq!(ke, re, "the same evaluations");
 }
+
+#[test]
+fn a_killed_file_replay_resumes_at_the_next_line() {
+    let dir = tempfile::tempdir().unwrap();
+    write(dir.path(), "exp.toml", &small_experiment(13, 10.0, ""));
+    let mut cart = String::from("time_s,vo2_ml_min,vco2_ml_min\n");
+    for i in 0..120 {
+        let vo2 = 1000.0 + 50.0 * (i as f64 * 0.41).sin();
+        cart.push_str(&format!("{},{vo2:.1},{:.1}\n", 2.5 * i as f64, 0.85 * vo2));
+        if i == 30 {
+            cart.push_str("a bad line\n");
+        }
+    }
+    write(dir.path(), "cart.csv", &cart);
+    let reference = json(&hilbo_in(
+        dir.path(),
+        &[
+            "run",
+            "--config",
+            "exp.toml",
+            "--source",
+            "file:cart.csv",
+            "--journal",
+            "ref.sqlite",
+            "--json",
+        ],
+    ));
+    // Paced at 200x the replay takes about 1.5 s; kill it in the middle.
+    let mut run = spawn(
+        dir.path(),
+        &[
+            "run",
+            "--config",
+            "exp.toml",
+            "--source",
+            "file:cart.csv",
+            "--speed",
+            "200",
+            "--journal",
+            "k.sqlite",
+            "--json",
+        ],
+    );
+    std::thread::sleep(Duration::from_millis(700));
+    assert!(run.child.try_wait().unwrap().is_none(), "still replaying");
+    run.child.kill().expect("SIGKILL");
+    let _ = run.child.wait();
+    let journal = dir.path().join("k.sqlite");
+    let (before, _, _) = record(&journal);
+    assert!(
+        !before.is_empty() && before.len() < 120,
+        "{} breaths",
+        before.len()
+    );
+    // The source is read from the journal; the rest is replayed at once.
+    let resumed = json(&hilbo_in(
+        dir.path(),
+        &["run", "--resume", "k.sqlite", "--speed", "max", "--json"],
+    ));
+    assert_eq!(resumed, reference);
+    let (rb, rd, re) = record(&dir.path().join("ref.sqlite"));
+    let (kb, kd, ke) = record(&journal);
+    assert_eq!(kb.len(), 120, "every line once: none lost, none twice");
+    assert_eq!(kb, rb);
+    assert_eq!(kd, rd);
+    assert_eq!(ke, re);
+}

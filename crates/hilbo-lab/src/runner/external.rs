@@ -18,11 +18,14 @@
 //!   point below `t` not yet ticked (at most [`MAX_CATCH_UP_TICKS`]; a
 //!   longer jump keeps the last ones). A gap in the timestamps is thus seen
 //!   as silence even in a replay at `--speed max`;
-//! - the wall clock, while the cart says nothing: the session time is
-//!   extrapolated as `t_last + s * wall time since the last breath`, where
-//!   `s` is the speed factor (1 for a real cart over TCP, the pacing factor
-//!   of a paced file replay), and every grid point it passes is ticked. No
-//!   wall ticks at `--speed max`.
+//! - for a TCP source, the wall clock, while the cart says nothing: the
+//!   session time is extrapolated as `t_last + s * wall time since the last
+//!   breath was handled`, where `s` is the speed factor (`--speed`, 1 for a
+//!   real cart), and every grid point it passes is ticked. No wall ticks at
+//!   `--speed max`, and none for a file, whose gaps are in its timestamps
+//!   (a paced replay thus raises a silence alarm when the breath after the
+//!   gap is released, at the right session time), so that a file replay is
+//!   exact at any pace.
 //!
 //! Either way a tick carries its grid time, so the sequence of events does
 //! not depend on which of the two produced it as long as the cart keeps
@@ -184,7 +187,8 @@ enum Background<'a> {
 
 struct State {
     tick_s: f64,
-    /// Session seconds per wall second for silence (None: no wall ticks).
+    /// Session seconds per wall second for silence (None: no wall ticks,
+    /// `--speed max` or a file).
     wall_factor: Option<f64>,
     /// Pacing of a file replay (None: as fast as read).
     pacing: Option<f64>,
@@ -209,7 +213,9 @@ impl State {
         };
         Self {
             tick_s: options.tick_s.max(0.1),
-            wall_factor: factor,
+            // A file's gaps are in its timestamps: no wall ticks, so a
+            // replay is exact at any pace.
+            wall_factor: if is_file { None } else { factor },
             pacing: if is_file { factor } else { None },
             is_file,
             cart: CartClock::new(),
@@ -400,18 +406,22 @@ impl State {
                 } else if self.started && time_s.is_finite() {
                     self.catch_up(lp, bg, time_s, hooks)?;
                 }
-                if matches!(
+                let advanced = matches!(
                     self.cart.observe(time_s),
                     CartStep::First | CartStep::Forward(_)
-                ) {
-                    self.last_breath_wall = Instant::now();
-                }
+                );
                 let breath = Event::Breath {
                     time_s,
                     vo2_ml_min,
                     vco2_ml_min,
                 };
-                self.emit(lp, bg, breath, hooks)
+                self.emit(lp, bg, breath, hooks)?;
+                // After handling: a slow step (a proposal at a stop) must not
+                // count as cart silence.
+                if advanced {
+                    self.last_breath_wall = Instant::now();
+                }
+                Ok(())
             }
             SourceItem::Malformed {
                 line_number,
