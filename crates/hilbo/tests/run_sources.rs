@@ -492,3 +492,40 @@ fn an_unreachable_device_is_an_alarm_with_retries_and_the_session_goes_on() {
         common::stderr(&out)
     );
 }
+
+#[test]
+fn with_a_live_cart_mcmc_runs_on_a_worker_and_its_proposals_are_journaled() {
+    let dir = tempfile::tempdir().unwrap();
+    write(
+        dir.path(),
+        "exp.toml",
+        &small_experiment(10, 1.0, "mcmc = true"),
+    );
+    let (run, mut conn) = start_tcp(dir.path(), &[]);
+    let mut t = 0.0;
+    for i in 0..400 {
+        if !send(&mut conn, &csv(breath(t, i))) {
+            break;
+        }
+        t += 2.5;
+        // Slow enough that a proposal is done before its evaluation stops.
+        std::thread::sleep(Duration::from_millis(40));
+    }
+    let (ok, _stdout, stderr) = run.finish();
+    assert!(ok, "stderr: {stderr}");
+    let j = journal(&dir.path().join("j.sqlite"));
+    let events = j.events::<serde_json::Value>().unwrap();
+    let delivered: Vec<_> = events
+        .iter()
+        .filter(|e| e.kind == "background_proposal")
+        .collect();
+    assert!(!delivered.is_empty(), "a background proposal was delivered");
+    for e in &delivered {
+        assert_eq!(e.event["proposal"]["source"]["kind"], "fully_bayesian");
+    }
+    let proposals = j.proposals::<serde_json::Value>().unwrap();
+    assert!(
+        proposals.iter().any(|p| p.proposer == "mcmc"),
+        "{proposals:?}"
+    );
+}
