@@ -14,6 +14,7 @@ pub mod device;
 pub mod engine;
 pub mod export;
 pub mod journal;
+pub mod mcmc_proposer;
 pub mod replay;
 pub mod runner;
 pub mod source;

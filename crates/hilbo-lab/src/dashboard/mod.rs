@@ -361,6 +361,10 @@ impl SessionHooks for DashboardHooks<'_> {
             .ok()
             .or_else(|| self.inner.poll_command())
     }
+
+    fn notice(&mut self, message: &str) {
+        self.inner.notice(message);
+    }
 }
 
 /// The dashboard state of a finished (or interrupted) session: its journal
