@@ -705,6 +705,23 @@ impl Gp {
         })
     }
 
+    /// Posterior means of the latent `f` at the training points, in `O(n)`
+    /// from `alpha`: with `C = K + D`, `D = diag(sigma_i^2 + s_n^2 + j)`,
+    /// `C alpha = y - m` gives `K alpha = y - m - D alpha`, so
+    /// `mu(x_i) = m + (K alpha)_i = y_i - D_ii alpha_i` (the same value as
+    /// [`Gp::predict`] at `x_i` up to rounding, without the `O(n^3)` of
+    /// predicting at all `n` points).
+    pub fn training_means(&self) -> Vec<f64> {
+        let extra = self.hyper.noise_variance + self.chol.jitter();
+        self.data
+            .y
+            .iter()
+            .zip(&self.data.noise)
+            .zip(&self.alpha)
+            .map(|((y, noise), a)| y - (noise + extra) * a)
+            .collect()
+    }
+
     /// Posterior of `f` at `x` with the variance before clamping.
     pub(crate) fn predict_unclamped(&self, x: &[f64]) -> Result<Prediction, GpError> {
         check_query(x, self.data.dim)?;

@@ -20,11 +20,14 @@
 //!    with quasi-random candidates and multi-start bounded L-BFGS, with the
 //!    incumbent as an extra start.
 //!
-//! The posterior is rebuilt from the data and the hyperparameters at every
-//! ask (a Cholesky factorisation, O(n^3 / 3), which is small next to the
-//! fit), so the next proposal is a pure function of the state returned by
-//! [`Optimizer::state`]: a saved and restored optimiser proposes exactly the
-//! same point, bit for bit.
+//! After a refit the posterior is factored from scratch (O(n^3 / 3)); each
+//! later [`Optimizer::tell`] extends the Cholesky factor by one row
+//! ([`Gp::append`], O(n^2)) under the same hyperparameters, until the next
+//! refit. A model that has to be rebuilt (after [`Optimizer::from_state`])
+//! is built the same way, factored on the `fitted_on` observations of the
+//! last fit and extended by the rest, so the next proposal is a pure
+//! function of the state returned by [`Optimizer::state`]: a saved and
+//! restored optimiser proposes exactly the same point, bit for bit.
 //!
 //! # References
 //! - C. Liu (2018), *Bayesian Optimization of a Wearable Assistive Device
@@ -373,13 +376,20 @@ impl Optimizer {
         if !(variance.is_finite() && variance >= 0.0) {
             return Err(OptimizerError::BadVariance(variance));
         }
+        let noise = variance * self.config.params.noise_scale;
+        if let Some(gp) = self.model.as_mut() {
+            // Same hyperparameters until the next refit: extend the factor in
+            // O(n^2); a failure only drops the model, which is then rebuilt.
+            if gp.append(&u, mean, noise).is_err() {
+                self.model = None;
+            }
+        }
         self.observations.push(Observation {
             x: x.to_vec(),
             mean,
             variance,
         });
         self.unit_x.push(u);
-        self.model = None;
         Ok(())
     }
 
@@ -427,14 +437,39 @@ impl Optimizer {
     pub fn model(&mut self) -> Result<&Gp, OptimizerError> {
         self.refit_if_due()?;
         if self.model.is_none() {
-            let h = self
-                .hyperparameters
-                .as_ref()
-                .ok_or(OptimizerError::NoData)?;
-            let gp = Gp::new(self.data()?, h, JitterPolicy::default())?;
-            self.model = Some(gp);
+            self.model = Some(self.build_model()?);
         }
         self.model.as_ref().ok_or(OptimizerError::NoData)
+    }
+
+    /// The posterior model built the way a live optimiser builds it: factored
+    /// on the `fitted_on` observations the hyperparameters were fitted on,
+    /// then extended by one row per later observation ([`Gp::append`]). The
+    /// result depends on the state only, so a restored optimiser has the same
+    /// model, bit for bit, as the one it was saved from.
+    fn build_model(&self) -> Result<Gp, OptimizerError> {
+        let h = self
+            .hyperparameters
+            .as_ref()
+            .ok_or(OptimizerError::NoData)?;
+        let data = self.data()?;
+        let base = self.fitted_on.clamp(1, data.len());
+        let dim = data.dim();
+        let head = GpData::new(
+            data.inputs()[..base * dim].to_vec(),
+            dim,
+            data.observations()[..base].to_vec(),
+            data.noise_variances()[..base].to_vec(),
+        )?;
+        let mut gp = Gp::new(head, h, JitterPolicy::default())?;
+        for i in base..data.len() {
+            gp.append(
+                data.point(i),
+                data.observations()[i],
+                data.noise_variances()[i],
+            )?;
+        }
+        Ok(gp)
     }
 
     /// Posterior of the latent cost at `x` (space units).
@@ -460,28 +495,21 @@ impl Optimizer {
         })
     }
 
+    /// The observed point of lowest posterior mean: the means at all
+    /// observed points in `O(n)` ([`Gp::training_means`]), then the full
+    /// posterior at the winner only.
     fn incumbent_prediction(&mut self) -> Result<(usize, Prediction), OptimizerError> {
-        let n = self.observations.len();
-        let dim = self.space.dim();
-        let mut flat = Vec::with_capacity(n * dim);
-        for u in &self.unit_x {
-            flat.extend_from_slice(u);
-        }
-        let mut out = vec![
-            Prediction {
-                mean: 0.0,
-                variance: 0.0
-            };
-            n
-        ];
-        self.model()?.predict_batch(&flat, &mut out)?;
+        self.model()?;
+        let model = self.model.as_ref().ok_or(OptimizerError::NoData)?;
+        let means = model.training_means();
         let mut best = 0;
-        for (i, p) in out.iter().enumerate() {
-            if p.mean < out[best].mean {
+        for (i, m) in means.iter().enumerate() {
+            if *m < means[best] {
                 best = i;
             }
         }
-        Ok((best, out[best]))
+        let p = model.predict(&self.unit_x[best])?;
+        Ok((best, p))
     }
 
     /// Propose the next setting by maximising the acquisition under the MAP
@@ -689,6 +717,41 @@ mod tests {
         opt.tell(&[0.6, 0.2], bowl(&[0.6, 0.2]), 1e-3).unwrap();
         opt.ask().unwrap();
         assert_ne!(opt.hyperparameters(), Some(&h));
+    }
+
+    #[test]
+    fn appended_model_matches_a_refactored_one_and_resumes_bit_for_bit() {
+        // Between refits the model is extended row by row; it must agree with
+        // a model factored from scratch on the same data, and a restored
+        // optimiser (which replays the appends) must propose the same point.
+        let params = OptimizerParams {
+            refit_every: 4,
+            ..OptimizerParams::default()
+        };
+        let mut opt = Optimizer::new(space(), params.check().unwrap());
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..8 {
+            let x = [rng.random::<f64>(), rng.random::<f64>() * 4.0 - 2.0];
+            opt.tell(&x, bowl(&x), 1e-3).unwrap();
+        }
+        let _ = opt.ask().unwrap();
+        for _ in 0..3 {
+            let p = opt.ask().unwrap();
+            opt.tell(&p.x, bowl(&p.x), 1e-3).unwrap();
+        }
+        assert_eq!(opt.state().fitted_on, 8);
+        let h = opt.hyperparameters().cloned().unwrap();
+        let fresh = Gp::new(opt.data().unwrap(), &h, JitterPolicy::default()).unwrap();
+        let appended = opt.model().unwrap().clone();
+        assert_eq!(appended.len(), 11);
+        for x in [[0.2, 0.3], [0.9, -1.9], [0.5, 1.0]] {
+            let (a, b) = (appended.predict(&x).unwrap(), fresh.predict(&x).unwrap());
+            assert!((a.mean - b.mean).abs() < 1e-9, "{a:?} vs {b:?}");
+            assert!((a.variance - b.variance).abs() < 1e-9, "{a:?} vs {b:?}");
+        }
+        let mut again = Optimizer::from_state(opt.state()).unwrap();
+        assert_eq!(opt.ask().unwrap(), again.ask().unwrap());
+        assert_eq!(opt.hyperparameters(), Some(&h));
     }
 
     #[test]

@@ -53,6 +53,25 @@
 //!   give it, and the simulation uses [`SimulationParams::adaptive_success_threshold`]
 //!   (default 0.5, the rule's default `T`).
 //!
+//! # Proposer settings
+//!
+//! The simulation asks the MAP optimiser ([`hilbo_core::optimizer`]) for a
+//! point after every evaluation, and aggressive rules make 200 and more
+//! evaluations per trial, so its settings decide the cost of a sweep. They
+//! are options of [`SimulationParams`] (and of `hilbo simulate` /
+//! `hilbo sweep`); the defaults, used by every built-in grid, are
+//!
+//! - [`SIMULATION_CANDIDATES`] = 512 quasi-random candidates (library: 2048)
+//!   and [`SIMULATION_RESTARTS`] = 3 local searches plus the incumbent
+//!   (library: 10), enough for the `d <= 6` benchmark functions;
+//! - [`SIMULATION_REFIT_EVERY`] = 5: the hyperparameters are refitted (warm
+//!   started) after every 5th evaluation, and in between the posterior's
+//!   Cholesky factor is extended by one row per evaluation in `O(n^2)`.
+//!
+//! `docs/reproduction.md` compares the final regret under these settings
+//! with the library's (2048 candidates, 10 searches, a refit after every
+//! evaluation).
+//!
 //! # Seeds
 //!
 //! [`trial_seed`] derives a trial's seed from the base seed and the trial
@@ -236,23 +255,40 @@ pub struct SimulationParams {
     /// Total measurements `B`, `>= E N + 1`; `None`: `3 E N`.
     pub budget: Option<usize>,
     /// Refit the GP hyperparameters after every `refit_every` evaluations,
-    /// `>= 1` (default 1).
+    /// `>= 1` (default [`SIMULATION_REFIT_EVERY`]; between refits the
+    /// posterior's factor is extended by one row per evaluation).
     pub refit_every: usize,
     /// Window `W` of Algorithm 2, steps either side (default 2).
     pub adaptive_window: usize,
     /// Success threshold `T` of the adaptive Gittins rule, in `[0, 1)`
     /// (default 0.5).
     pub adaptive_success_threshold: f64,
-    /// Quasi-random candidates of the acquisition maximiser (default 2048).
+    /// Quasi-random candidates of the acquisition maximiser (default
+    /// [`SIMULATION_CANDIDATES`]; the library default is 2048).
     pub candidates: usize,
     /// Local searches of the acquisition maximiser, `1..=candidates`
-    /// (default 10).
+    /// (default [`SIMULATION_RESTARTS`]; the library default is 10).
     pub restarts: usize,
 }
 
+/// Quasi-random candidates of the acquisition maximiser in the simulations
+/// (the library's default for live sessions is 2048). The benchmark
+/// functions have `d <= 6`; see "Proposer settings" in the module docs.
+pub const SIMULATION_CANDIDATES: usize = 512;
+
+/// Local L-BFGS searches of the acquisition maximiser in the simulations
+/// (plus the incumbent as an extra start; the library's default is 10).
+pub const SIMULATION_RESTARTS: usize = 3;
+
+/// Evaluations between hyperparameter refits in the simulations (the
+/// library's default is 1).
+pub const SIMULATION_REFIT_EVERY: usize = 5;
+
 impl SimulationParams {
     /// The thesis's setting for a function, rule, threshold and `P_w`:
-    /// `N = 45`, `E = 8`, `B = 1080`, refit after every evaluation.
+    /// `N = 45`, `E = 8`, `B = 1080`, with the simulation's proposer
+    /// settings ([`SIMULATION_CANDIDATES`], [`SIMULATION_RESTARTS`],
+    /// [`SIMULATION_REFIT_EVERY`]).
     pub fn thesis(function: Benchmark, rule: RuleKind, threshold: Threshold, pw: PwLevel) -> Self {
         Self {
             function,
@@ -262,11 +298,11 @@ impl SimulationParams {
             max_measurements: 45,
             exploration: 8,
             budget: None,
-            refit_every: 1,
+            refit_every: SIMULATION_REFIT_EVERY,
             adaptive_window: 2,
             adaptive_success_threshold: 0.5,
-            candidates: 2048,
-            restarts: 10,
+            candidates: SIMULATION_CANDIDATES,
+            restarts: SIMULATION_RESTARTS,
         }
     }
 

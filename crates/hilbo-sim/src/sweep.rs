@@ -11,6 +11,7 @@
 //! ```text
 //! DIR/grid.json                          the grid manifest (name, seed, trials, configurations)
 //! DIR/runs/<config id>/trial_0007.csv    one file per finished run (simulate::trial_csv)
+//! DIR/timings/shard-1-of-8.csv           per-run seconds and evaluations (appended by each invocation)
 //! ```
 //!
 //! Run files are written to a temporary name in the same folder and renamed
@@ -22,7 +23,12 @@
 //!
 //! - `appendix-d`: the thesis's grid, 4 functions x {sigma-offset, Gittins} x
 //!   `T` in {0, 0.25, 0.5, adaptive} x 3 `P_w` (96 configurations), with
-//!   `N = 45`, 8 exploration points and 1080 measurements.
+//!   `N = 45`, 8 exploration points and 1080 measurements, and the
+//!   simulation's proposer settings: 512 acquisition candidates
+//!   ([`crate::simulate::SIMULATION_CANDIDATES`]), 3 local searches
+//!   ([`crate::simulate::SIMULATION_RESTARTS`]) and a hyperparameter refit
+//!   after every 5th evaluation ([`crate::simulate::SIMULATION_REFIT_EVERY`],
+//!   overridden by the `refit_every` argument of [`Grid::new`]).
 //! - `followups`: the follow-ups the thesis suggests (3.5) and a baseline,
 //!   at the same time budget of 1080 measurements: the fixed window and both
 //!   rules at `T = 0.25` and adaptive, with 4 or 8 exploration points and
@@ -473,6 +479,51 @@ pub struct SweepSummary {
     pub run_time: Duration,
 }
 
+/// The timing log of a shard: `DIR/timings/shard-K-of-S.csv`.
+pub fn timings_path(dir: &Path, shard: Shard) -> PathBuf {
+    dir.join("timings")
+        .join(format!("shard-{}-of-{}.csv", shard.index(), shard.count()))
+}
+
+/// Append one row per finished run, `config,trial,seconds,evaluations`
+/// (`seconds`: the run's time on its worker thread), to the shard's timing
+/// log, writing the header first when the log is new. The log is the only
+/// file of a sweep that depends on the machine; results never read it.
+fn append_timings(
+    dir: &Path,
+    grid: &Grid,
+    shard: Shard,
+    keys: &[RunKey],
+    results: &[Result<(Duration, usize), String>],
+) -> Result<(), SweepError> {
+    let path = timings_path(dir, shard);
+    if let Some(parent) = path.parent() {
+        fs::create_dir_all(parent).map_err(io(parent))?;
+    }
+    let new = !path.exists();
+    let mut text = String::new();
+    if new {
+        text.push_str("config,trial,seconds,evaluations\n");
+    }
+    for (key, r) in keys.iter().zip(results) {
+        if let Ok((t, evaluations)) = r {
+            text.push_str(&format!(
+                "{},{},{:.4},{}\n",
+                grid.configs[key.config].id(),
+                key.trial,
+                t.as_secs_f64(),
+                evaluations
+            ));
+        }
+    }
+    let mut file = fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .map_err(io(&path))?;
+    file.write_all(text.as_bytes()).map_err(io(&path))
+}
+
 /// Run the pending runs of `shard` of `grid` into `dir` on `jobs` threads,
 /// calling `progress(done, total)` after each run.
 ///
@@ -507,7 +558,7 @@ pub fn run_sweep(
     let cache = GittinsCache::new();
     let done = AtomicUsize::new(0);
     let start = Instant::now();
-    let results: Vec<Result<Duration, String>> = pool.install(|| {
+    let results: Vec<Result<(Duration, usize), String>> = pool.install(|| {
         todo.par_iter()
             .map(|key| {
                 let t0 = Instant::now();
@@ -519,14 +570,16 @@ pub fn run_sweep(
                     .and_then(|result| {
                         write_atomic(&run_path(dir, grid, *key), trial_csv(&result).as_bytes())
                             .map_err(|e| e.to_string())
+                            .map(|()| result.evaluations_count())
                     });
                 let d = done.fetch_add(1, Ordering::Relaxed) + 1;
                 progress(d, total);
-                r.map(|()| t0.elapsed())
+                r.map(|evaluations| (t0.elapsed(), evaluations))
             })
             .collect()
     });
     let elapsed = start.elapsed();
+    append_timings(dir, grid, shard, &todo, &results)?;
     let mut failures = results.iter().filter_map(|r| r.as_ref().err());
     if let Some(first) = failures.next() {
         return Err(SweepError::RunsFailed {
@@ -534,7 +587,11 @@ pub fn run_sweep(
             first: first.clone(),
         });
     }
-    let run_time = results.iter().filter_map(|r| r.as_ref().ok()).sum();
+    let run_time = results
+        .iter()
+        .filter_map(|r| r.as_ref().ok())
+        .map(|(t, _)| *t)
+        .sum();
     Ok(SweepSummary {
         in_shard,
         skipped: in_shard - total,

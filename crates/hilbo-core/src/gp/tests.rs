@@ -588,6 +588,27 @@ proptest! {
     }
 
     #[test]
+    fn training_means_equal_predictions_at_the_training_points(
+        kind_index in 0usize..4,
+        seed in 0u64..10_000,
+        noise in prop_oneof![Just(0.0), 1e-3f64..0.5],
+    ) {
+        // mu(x_i) = y_i - D_ii alpha_i, with and without learned noise and
+        // with the jitter of a duplicated noiseless point.
+        let kind = KINDS[kind_index];
+        let mut data = random_data(12, 3, seed, 0.05);
+        let first = data.point(0).to_vec();
+        data.push(&first, 1.0, 0.0).unwrap();
+        let gp = Gp::new(data, &hyper(kind, 3, 1.3, 0.2, noise), JitterPolicy::default()).unwrap();
+        let means = gp.training_means();
+        prop_assert_eq!(means.len(), gp.len());
+        for (i, m) in means.iter().enumerate() {
+            let p = gp.predict(gp.data().point(i)).unwrap();
+            prop_assert!(close(*m, p.mean, 1e-8, 1e-8), "point {}: {} vs {}", i, m, p.mean);
+        }
+    }
+
+    #[test]
     fn batch_equals_pointwise(kind_index in 0usize..4, seed in 0u64..10_000, m in 1usize..8) {
         let kind = KINDS[kind_index];
         let gp = Gp::new(random_data(10, 2, seed, 0.02), &hyper(kind, 2, 1.0, 0.1, 0.0), JitterPolicy::default()).unwrap();

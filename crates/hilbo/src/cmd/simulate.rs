@@ -17,7 +17,8 @@ use anyhow::Context;
 use hilbo_core::stopping::{GittinsCache, RuleKind};
 use hilbo_sim::functions::Benchmark;
 use hilbo_sim::simulate::{
-    PwLevel, SimulationParams, Threshold, TrialResult, run_trial, trial_csv, trial_seed,
+    PwLevel, SIMULATION_CANDIDATES, SIMULATION_REFIT_EVERY, SIMULATION_RESTARTS, SimulationParams,
+    Threshold, TrialResult, run_trial, trial_csv, trial_seed,
 };
 use hilbo_sim::sweep::write_atomic;
 use serde::Serialize;
@@ -61,15 +62,22 @@ pub struct Args {
     /// Total measurements (default 3 x exploration x N).
     #[arg(long)]
     budget: Option<usize>,
-    /// Refit the GP hyperparameters after every K evaluations.
-    #[arg(long, default_value_t = 1)]
+    /// Refit the GP hyperparameters after every K evaluations (warm
+    /// started; in between the posterior is extended by one row per
+    /// evaluation).
+    #[arg(long, default_value_t = SIMULATION_REFIT_EVERY)]
     refit_every: usize,
     /// Window W of Algorithm 2 (adaptive thresholds), steps either side.
     #[arg(long, default_value_t = 2)]
     adaptive_window: usize,
-    /// Quasi-random candidates of the acquisition maximiser.
-    #[arg(long, default_value_t = 2048)]
+    /// Quasi-random candidates of the acquisition maximiser (the library's
+    /// default for live sessions is 2048).
+    #[arg(long, default_value_t = SIMULATION_CANDIDATES)]
     candidates: usize,
+    /// Local searches of the acquisition maximiser from the best candidates
+    /// (the library's default is 10).
+    #[arg(long, default_value_t = SIMULATION_RESTARTS)]
+    restarts: usize,
 }
 
 #[derive(Serialize)]
@@ -112,6 +120,7 @@ pub fn params(args: &Args) -> anyhow::Result<SimulationParams> {
         refit_every: args.refit_every,
         adaptive_window: args.adaptive_window,
         candidates: args.candidates,
+        restarts: args.restarts,
         ..SimulationParams::thesis(function, rule, threshold, pw)
     })
 }

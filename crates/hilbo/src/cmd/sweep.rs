@@ -35,8 +35,10 @@ pub struct Args {
     /// Base seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Refit the GP hyperparameters after every K evaluations.
-    #[arg(long, default_value_t = 1)]
+    /// Refit the GP hyperparameters after every K evaluations (warm
+    /// started; in between the posterior is extended by one row per
+    /// evaluation).
+    #[arg(long, default_value_t = hilbo_sim::simulate::SIMULATION_REFIT_EVERY)]
     refit_every: usize,
     /// No progress bar.
     #[arg(long)]
