@@ -41,9 +41,11 @@
 //! # Shards
 //!
 //! Runs are ordered trial-major (all configurations of trial 0, then trial
-//! 1, ...) and shard `K/S` (1-based) takes the runs whose position `i`
-//! satisfies `i mod S = K - 1`, which spreads the expensive configurations
-//! evenly over the shards.
+//! 1, ...) and shard `K/S` (1-based) takes the runs of configuration `c`
+//! and trial `t` with `(c + t) mod S = K - 1` ([`Shard::contains_run`]):
+//! each configuration's trials are dealt round-robin over the shards, which
+//! spreads the expensive configurations evenly over the shards for any `S`
+//! (with `S <= trials`).
 
 use std::fs;
 use std::io::Write;
@@ -361,9 +363,21 @@ impl Shard {
     }
 
     /// Whether run number `position` (in [`Grid::runs`] order) is in this
-    /// shard.
+    /// shard by position alone (`position mod S = K - 1`). Sweeps use
+    /// [`Shard::contains_run`], which stays balanced when `S` shares a
+    /// factor with the number of configurations.
     pub fn contains(&self, position: usize) -> bool {
         position % self.count == self.index - 1
+    }
+
+    /// Whether `run` is in this shard: `(config + trial) mod S = K - 1`.
+    /// Every configuration's trials are dealt round-robin over the shards,
+    /// whatever `S` is, so the shards get the same mix of cheap and
+    /// expensive configurations (by position alone, a shard count dividing
+    /// the number of configurations would give each shard a few whole
+    /// configurations).
+    pub fn contains_run(&self, run: RunKey) -> bool {
+        (run.config + run.trial) % self.count == self.index - 1
     }
 }
 
@@ -457,9 +471,7 @@ pub fn prepare(dir: &Path, grid: &Grid) -> Result<(), SweepError> {
 pub fn pending(dir: &Path, grid: &Grid, shard: Shard) -> Vec<RunKey> {
     grid.runs()
         .into_iter()
-        .enumerate()
-        .filter(|(i, _)| shard.contains(*i))
-        .map(|(_, k)| k)
+        .filter(|k| shard.contains_run(*k))
         .filter(|k| !run_path(dir, grid, *k).exists())
         .collect()
 }
@@ -545,9 +557,8 @@ pub fn run_sweep(
     prepare(dir, grid)?;
     let in_shard = grid
         .runs()
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| shard.contains(*i))
+        .into_iter()
+        .filter(|k| shard.contains_run(*k))
         .count();
     let todo = pending(dir, grid, shard);
     let total = todo.len();
@@ -633,6 +644,18 @@ mod tests {
             }
         }
         assert!(seen.iter().all(|&c| c == 1));
+        // By run: a partition too, and balanced per configuration even when
+        // the shard count divides the number of configurations.
+        let g = Grid::new(GridName::AppendixD, 100, 0, 1).unwrap();
+        let mut per_shard = vec![vec![0usize; g.configs.len()]; 32];
+        for key in g.runs() {
+            let owners: Vec<usize> = (1..=32)
+                .filter(|&k| Shard::new(k, 32).unwrap().contains_run(key))
+                .collect();
+            assert_eq!(owners.len(), 1, "{key:?}");
+            per_shard[owners[0] - 1][key.config] += 1;
+        }
+        assert!(per_shard.iter().flatten().all(|&c| c == 3 || c == 4));
         for bad in ["0/4", "5/4", "1/0", "a/b", "3"] {
             assert!(bad.parse::<Shard>().is_err(), "{bad}");
         }
