@@ -11,6 +11,7 @@
 //! ```text
 //! DIR/grid.json                          the grid manifest (name, seed, trials, configurations)
 //! DIR/runs/<config id>/trial_0007.csv    one file per finished run (simulate::trial_csv)
+//! DIR/timings/shard-1-of-8.csv           per-run seconds and evaluations (appended by each invocation)
 //! ```
 //!
 //! Run files are written to a temporary name in the same folder and renamed
@@ -22,7 +23,12 @@
 //!
 //! - `appendix-d`: the thesis's grid, 4 functions x {sigma-offset, Gittins} x
 //!   `T` in {0, 0.25, 0.5, adaptive} x 3 `P_w` (96 configurations), with
-//!   `N = 45`, 8 exploration points and 1080 measurements.
+//!   `N = 45`, 8 exploration points and 1080 measurements, and the
+//!   simulation's proposer settings: 512 acquisition candidates
+//!   ([`crate::simulate::SIMULATION_CANDIDATES`]), 3 local searches
+//!   ([`crate::simulate::SIMULATION_RESTARTS`]) and a hyperparameter refit
+//!   after every 5th evaluation ([`crate::simulate::SIMULATION_REFIT_EVERY`],
+//!   overridden by the `refit_every` argument of [`Grid::new`]).
 //! - `followups`: the follow-ups the thesis suggests (3.5) and a baseline,
 //!   at the same time budget of 1080 measurements: the fixed window and both
 //!   rules at `T = 0.25` and adaptive, with 4 or 8 exploration points and
@@ -35,9 +41,11 @@
 //! # Shards
 //!
 //! Runs are ordered trial-major (all configurations of trial 0, then trial
-//! 1, ...) and shard `K/S` (1-based) takes the runs whose position `i`
-//! satisfies `i mod S = K - 1`, which spreads the expensive configurations
-//! evenly over the shards.
+//! 1, ...) and shard `K/S` (1-based) takes the runs of configuration `c`
+//! and trial `t` with `(c + t) mod S = K - 1` ([`Shard::contains_run`]):
+//! each configuration's trials are dealt round-robin over the shards, which
+//! spreads the expensive configurations evenly over the shards for any `S`
+//! (with `S <= trials`).
 
 use std::fs;
 use std::io::Write;
@@ -355,9 +363,21 @@ impl Shard {
     }
 
     /// Whether run number `position` (in [`Grid::runs`] order) is in this
-    /// shard.
+    /// shard by position alone (`position mod S = K - 1`). Sweeps use
+    /// [`Shard::contains_run`], which stays balanced when `S` shares a
+    /// factor with the number of configurations.
     pub fn contains(&self, position: usize) -> bool {
         position % self.count == self.index - 1
+    }
+
+    /// Whether `run` is in this shard: `(config + trial) mod S = K - 1`.
+    /// Every configuration's trials are dealt round-robin over the shards,
+    /// whatever `S` is, so the shards get the same mix of cheap and
+    /// expensive configurations (by position alone, a shard count dividing
+    /// the number of configurations would give each shard a few whole
+    /// configurations).
+    pub fn contains_run(&self, run: RunKey) -> bool {
+        (run.config + run.trial) % self.count == self.index - 1
     }
 }
 
@@ -451,9 +471,7 @@ pub fn prepare(dir: &Path, grid: &Grid) -> Result<(), SweepError> {
 pub fn pending(dir: &Path, grid: &Grid, shard: Shard) -> Vec<RunKey> {
     grid.runs()
         .into_iter()
-        .enumerate()
-        .filter(|(i, _)| shard.contains(*i))
-        .map(|(_, k)| k)
+        .filter(|k| shard.contains_run(*k))
         .filter(|k| !run_path(dir, grid, *k).exists())
         .collect()
 }
@@ -471,6 +489,51 @@ pub struct SweepSummary {
     pub elapsed: Duration,
     /// Sum of the per-run times (CPU-side view of the work).
     pub run_time: Duration,
+}
+
+/// The timing log of a shard: `DIR/timings/shard-K-of-S.csv`.
+pub fn timings_path(dir: &Path, shard: Shard) -> PathBuf {
+    dir.join("timings")
+        .join(format!("shard-{}-of-{}.csv", shard.index(), shard.count()))
+}
+
+/// Append one row per finished run, `config,trial,seconds,evaluations`
+/// (`seconds`: the run's time on its worker thread), to the shard's timing
+/// log, writing the header first when the log is new. The log is the only
+/// file of a sweep that depends on the machine; results never read it.
+fn append_timings(
+    dir: &Path,
+    grid: &Grid,
+    shard: Shard,
+    keys: &[RunKey],
+    results: &[Result<(Duration, usize), String>],
+) -> Result<(), SweepError> {
+    let path = timings_path(dir, shard);
+    if let Some(parent) = path.parent() {
+        fs::create_dir_all(parent).map_err(io(parent))?;
+    }
+    let new = !path.exists();
+    let mut text = String::new();
+    if new {
+        text.push_str("config,trial,seconds,evaluations\n");
+    }
+    for (key, r) in keys.iter().zip(results) {
+        if let Ok((t, evaluations)) = r {
+            text.push_str(&format!(
+                "{},{},{:.4},{}\n",
+                grid.configs[key.config].id(),
+                key.trial,
+                t.as_secs_f64(),
+                evaluations
+            ));
+        }
+    }
+    let mut file = fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .map_err(io(&path))?;
+    file.write_all(text.as_bytes()).map_err(io(&path))
 }
 
 /// Run the pending runs of `shard` of `grid` into `dir` on `jobs` threads,
@@ -494,9 +557,8 @@ pub fn run_sweep(
     prepare(dir, grid)?;
     let in_shard = grid
         .runs()
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| shard.contains(*i))
+        .into_iter()
+        .filter(|k| shard.contains_run(*k))
         .count();
     let todo = pending(dir, grid, shard);
     let total = todo.len();
@@ -507,7 +569,7 @@ pub fn run_sweep(
     let cache = GittinsCache::new();
     let done = AtomicUsize::new(0);
     let start = Instant::now();
-    let results: Vec<Result<Duration, String>> = pool.install(|| {
+    let results: Vec<Result<(Duration, usize), String>> = pool.install(|| {
         todo.par_iter()
             .map(|key| {
                 let t0 = Instant::now();
@@ -519,14 +581,16 @@ pub fn run_sweep(
                     .and_then(|result| {
                         write_atomic(&run_path(dir, grid, *key), trial_csv(&result).as_bytes())
                             .map_err(|e| e.to_string())
+                            .map(|()| result.evaluations_count())
                     });
                 let d = done.fetch_add(1, Ordering::Relaxed) + 1;
                 progress(d, total);
-                r.map(|()| t0.elapsed())
+                r.map(|evaluations| (t0.elapsed(), evaluations))
             })
             .collect()
     });
     let elapsed = start.elapsed();
+    append_timings(dir, grid, shard, &todo, &results)?;
     let mut failures = results.iter().filter_map(|r| r.as_ref().err());
     if let Some(first) = failures.next() {
         return Err(SweepError::RunsFailed {
@@ -534,7 +598,11 @@ pub fn run_sweep(
             first: first.clone(),
         });
     }
-    let run_time = results.iter().filter_map(|r| r.as_ref().ok()).sum();
+    let run_time = results
+        .iter()
+        .filter_map(|r| r.as_ref().ok())
+        .map(|(t, _)| *t)
+        .sum();
     Ok(SweepSummary {
         in_shard,
         skipped: in_shard - total,
@@ -576,6 +644,18 @@ mod tests {
             }
         }
         assert!(seen.iter().all(|&c| c == 1));
+        // By run: a partition too, and balanced per configuration even when
+        // the shard count divides the number of configurations.
+        let g = Grid::new(GridName::AppendixD, 100, 0, 1).unwrap();
+        let mut per_shard = vec![vec![0usize; g.configs.len()]; 32];
+        for key in g.runs() {
+            let owners: Vec<usize> = (1..=32)
+                .filter(|&k| Shard::new(k, 32).unwrap().contains_run(key))
+                .collect();
+            assert_eq!(owners.len(), 1, "{key:?}");
+            per_shard[owners[0] - 1][key.config] += 1;
+        }
+        assert!(per_shard.iter().flatten().all(|&c| c == 3 || c == 4));
         for bad in ["0/4", "5/4", "1/0", "a/b", "3"] {
             assert!(bad.parse::<Shard>().is_err(), "{bad}");
         }
