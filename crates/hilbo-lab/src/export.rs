@@ -324,12 +324,16 @@ impl SessionExport {
                     vco2_ml_min,
                 } => {
                     let row = rows.get(&e.seq);
+                    // An accepted breath no evaluation used has a row
+                    // without an evaluation (or, in older journals, none).
+                    let used = row.is_some_and(|r| {
+                        matches!(r.verdict, BreathVerdict::Accepted) && r.evaluation.is_some()
+                    });
                     let (accepted, reason) = match row.map(|r| &r.verdict) {
                         Some(BreathVerdict::Rejected { reason }) => (false, Some(reason.clone())),
-                        Some(BreathVerdict::Accepted) => (true, None),
-                        None => (true, Some("not_measured".to_string())),
+                        Some(BreathVerdict::Accepted) if used => (true, None),
+                        _ => (true, Some("not_measured".to_string())),
                     };
-                    let used = row.is_some() && accepted;
                     Some(ExportBreath {
                         event_seq: e.seq,
                         time_s: finite(*time_s),
