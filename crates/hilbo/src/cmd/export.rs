@@ -5,10 +5,10 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use hilbo_lab::export::{SessionExport, validation_table};
+use hilbo_lab::export::SessionExport;
 use hilbo_lab::journal::Journal;
 
-use crate::output::print_json;
+use crate::output::{fmt_setting, print_json, print_session_summary};
 
 /// Arguments of `hilbo export`.
 #[derive(Debug, clap::Args)]
@@ -24,14 +24,6 @@ pub struct Args {
     /// summary.csv (and validation.csv) into this folder.
     #[arg(long, value_name = "DIR")]
     csv: Option<PathBuf>,
-}
-
-fn fmt_setting(x: &[f64]) -> String {
-    if x.is_empty() {
-        return "zero assistance".into();
-    }
-    let v: Vec<String> = x.iter().map(|v| format!("{v:.2}")).collect();
-    format!("[{}]", v.join(", "))
 }
 
 fn opt(x: Option<f64>, prec: usize) -> String {
@@ -161,37 +153,12 @@ fn print_table(x: &SessionExport) {
         return;
     };
     if x.finished {
-        println!("\nsummary");
+        print_session_summary("summary", s);
     } else {
-        println!(
-            "\nsummary SO FAR: the session did not finish (no summary journaled; this is the state at its last event)"
+        print_session_summary(
+            "summary SO FAR: the session did not finish (no summary journaled; this is the state at its last event)",
+            s,
         );
-    }
-    if let (Some(b), Some(c)) = (&s.best_setting, &s.best_cost) {
-        println!("  best setting    {}", fmt_setting(b));
-        println!(
-            "  estimated cost  {:.1} {} (95 % interval {:.1} to {:.1})",
-            c.mean, s.unit, c.lower95, c.upper95
-        );
-    }
-    if let (Some(b), Some(r)) = (&s.baseline_cost, s.reduction_pct) {
-        println!(
-            "  reduction       {r:.1} % against the baseline ({:.1} {})",
-            b.mean, s.unit
-        );
-    }
-    println!(
-        "  time used       {:.1} min ({:.1} min optimising)",
-        s.time_used_s / 60.0,
-        s.optimisation_time_s / 60.0
-    );
-    println!(
-        "  evaluations     {} ({} optimising; a fixed window would have completed {:.1}: {:.1} saved by stopping)",
-        s.evaluations, s.optimisation_evaluations, s.fixed_window_evaluations, s.evaluations_saved
-    );
-    if let Some(t) = validation_table(s) {
-        println!("\nvalidation (thesis Table 4.2)");
-        print!("{t}");
     }
 }
 

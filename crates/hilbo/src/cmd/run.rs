@@ -9,7 +9,7 @@ use hilbo_lab::clock::Speed;
 use hilbo_lab::config::ExperimentConfig;
 use hilbo_lab::dashboard::{Dashboard, DashboardOptions};
 use hilbo_lab::device::DeviceTarget;
-use hilbo_lab::engine::{Action, Engine, Event, Summary};
+use hilbo_lab::engine::{Action, Engine, Event};
 use hilbo_lab::journal::{Journal, SessionMeta};
 use hilbo_lab::mcmc_proposer::McmcProposer;
 use hilbo_lab::runner::{
@@ -17,7 +17,7 @@ use hilbo_lab::runner::{
 };
 use hilbo_lab::source::{SourceOptions, SourceSpec};
 
-use crate::output::print_json;
+use crate::output::{fmt_setting, print_json, print_session_summary};
 
 /// Arguments of `hilbo run`.
 #[derive(Debug, clap::Args)]
@@ -100,11 +100,6 @@ fn start_dashboard(args: &Args) -> anyhow::Result<Option<Dashboard>> {
     Ok(Some(d))
 }
 
-fn fmt_setting(x: &[f64]) -> String {
-    let v: Vec<String> = x.iter().map(|v| format!("{v:.2}")).collect();
-    format!("[{}]", v.join(", "))
-}
-
 fn progress(engine: &Engine, event: &Event, actions: &[Action]) {
     if let Event::Malformed { reason, .. } = event {
         println!(
@@ -152,40 +147,6 @@ fn progress(engine: &Engine, event: &Event, actions: &[Action]) {
             }
             _ => {}
         }
-    }
-}
-
-fn print_summary(s: &Summary) {
-    println!("\nsession summary");
-    if let (Some(x), Some(c)) = (&s.best_setting, &s.best_cost) {
-        println!("  best setting    {}", fmt_setting(x));
-        println!(
-            "  estimated cost  {:.1} {} (95 % interval {:.1} to {:.1})",
-            c.mean, s.unit, c.lower95, c.upper95
-        );
-    }
-    if let (Some(b), Some(r)) = (&s.baseline_cost, s.reduction_pct) {
-        println!(
-            "  reduction       {r:.1} % against the baseline ({:.1} {})",
-            b.mean, s.unit
-        );
-    }
-    println!(
-        "  time used       {:.1} min ({:.1} min optimising)",
-        s.time_used_s / 60.0,
-        s.optimisation_time_s / 60.0
-    );
-    println!(
-        "  evaluations     {} ({} optimising; a fixed window would have completed {:.1}: {:.1} saved by stopping)",
-        s.evaluations, s.optimisation_evaluations, s.fixed_window_evaluations, s.evaluations_saved
-    );
-    println!(
-        "  breaths         {} accepted, {} rejected, {} malformed lines; {} alarms",
-        s.breaths_accepted, s.breaths_rejected, s.malformed, s.alarms
-    );
-    if let Some(t) = hilbo_lab::export::validation_table(s) {
-        println!("\nvalidation (thesis Table 4.2)");
-        print!("{t}");
     }
 }
 
@@ -352,7 +313,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.json {
         print_json(&summary)?;
     } else {
-        print_summary(&summary);
+        print_session_summary("session summary", &summary);
     }
     if let Some(d) = &dashboard {
         // The page shows the final state; an operator at a terminal keeps it
