@@ -2,16 +2,9 @@
 //! page of a finished session carries the same state the live dashboard
 //! would show, summary included.
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-fn hilbo(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hilbo"))
-        .current_dir(dir)
-        .args(args)
-        .output()
-        .expect("the hilbo binary runs")
-}
+use common::{hilbo_in as hilbo, json};
 
 const SMALL: &str = r#"
 seed = 9
@@ -24,15 +17,6 @@ budget_min = 3.0
 [estimator]
 tune = false
 "#;
-
-fn json(out: &Output) -> serde_json::Value {
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("stdout is JSON")
-}
 
 /// The state inlined in a static page.
 fn inlined_state(html: &str) -> serde_json::Value {

@@ -1,27 +1,13 @@
 //! `hilbo estimate` end to end: the real binary on files written here.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
+mod common;
+
+use common::{hilbo, json, stderr};
 use hilbo_core::estimate::{SyntheticConfig, synthetic_breaths};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-
-fn hilbo(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hilbo"))
-        .args(args)
-        .output()
-        .expect("the hilbo binary runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn json(o: &Output) -> serde_json::Value {
-    assert!(o.status.success(), "stderr: {}", stderr(o));
-    serde_json::from_slice(&o.stdout).expect("one JSON document on stdout")
-}
 
 /// Two synthetic conditions (300 W, then a step to `cost`), plus two bad
 /// rows in the second: VO2 out of range and a duplicate time.

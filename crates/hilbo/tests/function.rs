@@ -1,13 +1,10 @@
 //! `hilbo function` on the real binary.
 
-use std::process::{Command, Output};
+mod common;
 
-fn hilbo(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hilbo"))
-        .args(args)
-        .output()
-        .expect("the hilbo binary runs")
-}
+use std::process::Output;
+
+use common::{hilbo, stderr};
 
 fn json_value(out: &Output) -> f64 {
     assert!(
@@ -17,10 +14,6 @@ fn json_value(out: &Output) -> f64 {
     );
     let doc: serde_json::Value = serde_json::from_slice(&out.stdout).expect("stdout is JSON");
     doc["value"].as_f64().expect("a number under \"value\"")
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
 #[test]

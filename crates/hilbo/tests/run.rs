@@ -1,15 +1,10 @@
 //! `hilbo run` on the real binary, in temporary folders.
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-fn hilbo(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hilbo"))
-        .current_dir(dir)
-        .args(args)
-        .output()
-        .expect("the hilbo binary runs")
-}
+use std::process::Output;
+
+use common::hilbo_in as hilbo;
 
 const SMALL: &str = r#"
 seed = 4
