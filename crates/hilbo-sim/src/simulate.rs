@@ -56,7 +56,8 @@
 //! # Proposer settings
 //!
 //! The simulation asks the MAP optimiser ([`hilbo_core::optimizer`]) for a
-//! point after every evaluation, and aggressive rules make 200 and more
+//! point after every evaluation (or, with `fully_bayesian`, computes the
+//! fully Bayesian proposal of [`hilbo_core::mcmc`] on the optimiser's state), and aggressive rules make 200 and more
 //! evaluations per trial, so its settings decide the cost of a sweep. They
 //! are options of [`SimulationParams`] (and of `hilbo simulate` /
 //! `hilbo sweep`); the defaults, used by every built-in grid, are
@@ -90,6 +91,7 @@ use std::str::FromStr;
 use hilbo_core::Estimate;
 use hilbo_core::design::sobol;
 use hilbo_core::estimate::{Estimator, EstimatorError, ScalarKalman, ScalarKalmanConfig};
+use hilbo_core::mcmc::{McmcConfig, McmcError, compute_fully_bayesian};
 use hilbo_core::optimizer::{Optimizer, OptimizerError, OptimizerParams};
 use hilbo_core::stopping::{
     CheckedRuleConfig, ExplorationTraces, FixedConfig, GittinsCache, GittinsConfig, OffsetConfig,
@@ -138,7 +140,14 @@ pub enum SimulationError {
     /// The benchmark function failed.
     #[error("benchmark function: {0}")]
     Function(#[from] FunctionError),
+    /// The fully Bayesian proposal failed.
+    #[error("fully Bayesian proposal: {0}")]
+    Mcmc(#[from] McmcError),
 }
+
+/// Mixes the observation count into the seed of a fully Bayesian
+/// proposal's chain.
+const CHAIN_SEED_MIX: u64 = 0x9E37_79B9_7F4A_7C15;
 
 /// The filter's measurement noise `P_w` relative to the true noise variance.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -269,6 +278,17 @@ pub struct SimulationParams {
     /// Local searches of the acquisition maximiser, `1..=candidates`
     /// (default [`SIMULATION_RESTARTS`]; the library default is 10).
     pub restarts: usize,
+    /// Propose fully Bayesian (slice-sampled hyperparameters, log-EI
+    /// averaged over the samples, [`hilbo_core::mcmc`]) instead of MAP
+    /// (default `false`). The chain of a proposal is seeded from the trial
+    /// seed and the number of observations, so a run stays a pure function
+    /// of its seed.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub fully_bayesian: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 /// Quasi-random candidates of the acquisition maximiser in the simulations
@@ -303,6 +323,7 @@ impl SimulationParams {
             adaptive_success_threshold: 0.5,
             candidates: SIMULATION_CANDIDATES,
             restarts: SIMULATION_RESTARTS,
+            fully_bayesian: false,
         }
     }
 
@@ -323,7 +344,8 @@ impl SimulationParams {
     /// differ from the thesis's, as a suffix (empty for the thesis's):
     /// `-e4` (exploration), `-n30` (`N`), `-b900` (budget), `-r5`
     /// (`refit_every`), `-w3` (window), `-ta0.25` (adaptive Gittins `T`),
-    /// `-c512` (candidates), `-l4` (local searches).
+    /// `-c512` (candidates), `-l4` (local searches), `-mcmc` (fully
+    /// Bayesian proposals).
     pub fn variant(&self) -> String {
         let mut id = String::new();
         let d = SimulationParams::thesis(self.function, self.rule, self.threshold, self.pw);
@@ -350,6 +372,9 @@ impl SimulationParams {
         }
         if self.restarts != d.restarts {
             id.push_str(&format!("-l{}", self.restarts));
+        }
+        if self.fully_bayesian {
+            id.push_str("-mcmc");
         }
         id
     }
@@ -655,7 +680,13 @@ pub fn run_trial(
     let mut incumbent_estimate = incumbent.estimate;
     let mut y = 1.0;
     while regret.len() < remaining {
-        let x = opt.ask()?.x;
+        let x = if config.params.fully_bayesian {
+            let n = opt.observations().len() as u64;
+            let chain = McmcConfig::default().with_seed(seed ^ n.wrapping_mul(CHAIN_SEED_MIX));
+            compute_fully_bayesian(&opt.state(), &chain)?.x
+        } else {
+            opt.ask()?.x
+        };
         let fx = f.value_unchecked(&x);
         kf.reset();
         rule.start_evaluation();
@@ -762,6 +793,31 @@ mod tests {
         }
         .check()
         .unwrap()
+    }
+
+    #[test]
+    fn fully_bayesian_proposals_are_deterministic_and_differ_from_map() {
+        let cache = GittinsCache::new();
+        let map = small(RuleKind::Fixed, Threshold::Value(0.0));
+        let fb = SimulationParams {
+            fully_bayesian: true,
+            ..map.params().clone()
+        }
+        .check()
+        .unwrap();
+        assert!(fb.params().id().ends_with("-mcmc"));
+        let a = run_trial(&fb, 0, trial_seed(5, 0), &cache).unwrap();
+        let b = run_trial(&fb, 0, trial_seed(5, 0), &cache).unwrap();
+        let m = run_trial(&map, 0, trial_seed(5, 0), &cache).unwrap();
+        let xs = |r: &TrialResult| -> Vec<Vec<f64>> {
+            r.evaluations.iter().map(|e| e.x.clone()).collect()
+        };
+        assert_eq!(xs(&a), xs(&b));
+        assert_eq!(a.regret, b.regret);
+        // The same exploration data (evaluations lists the optimisation
+        // phase only), then other proposals.
+        assert!((a.initial_gap - m.initial_gap).abs() < 1e-12);
+        assert_ne!(xs(&a), xs(&m));
     }
 
     #[test]

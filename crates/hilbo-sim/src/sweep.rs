@@ -35,6 +35,8 @@
 //!   `N` in {30, 45, 60}, `P_w` under and exact. The fixed window is the
 //!   log-EI baseline: the optimiser's acquisition is log-EI for every rule,
 //!   so the baseline differs from the rules only in never stopping early.
+//!   A stronger baseline adds the fixed window with fully Bayesian
+//!   proposals (`-mcmc`, thesis setting, `P_w` under and exact).
 //! - `smoke`: a tiny grid for tests (Branin and Levy, `N = 5`, 3 exploration
 //!   points, 40 measurements).
 //!
@@ -256,6 +258,19 @@ impl Grid {
                                 }
                             }
                         }
+                    }
+                    // The stronger baseline: the thesis's fixed window with
+                    // fully Bayesian log-EI proposals.
+                    for pw in [PwLevel::Under, PwLevel::Exact] {
+                        configs.push(SimulationParams {
+                            fully_bayesian: true,
+                            ..SimulationParams::thesis(
+                                f,
+                                RuleKind::Fixed,
+                                Threshold::Value(0.0),
+                                pw,
+                            )
+                        });
                     }
                 }
             }
@@ -628,6 +643,10 @@ mod tests {
         let ids: std::collections::HashSet<_> = f.configs.iter().map(|c| c.id()).collect();
         assert_eq!(ids.len(), f.configs.len());
         assert!(f.check().is_ok());
+        let mcmc: Vec<_> = f.configs.iter().filter(|c| c.fully_bayesian).collect();
+        assert_eq!(mcmc.len(), 8);
+        assert!(mcmc.iter().all(|c| c.rule == RuleKind::Fixed && c.id().ends_with("-mcmc")));
+        assert!(!g.configs.iter().any(|c| c.fully_bayesian));
     }
 
     #[test]

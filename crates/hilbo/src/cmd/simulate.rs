@@ -78,6 +78,10 @@ pub struct Args {
     /// (the library's default is 10).
     #[arg(long, default_value_t = SIMULATION_RESTARTS)]
     restarts: usize,
+    /// Fully Bayesian proposals (slice-sampled hyperparameters, log-EI
+    /// averaged over 32 samples) instead of MAP.
+    #[arg(long)]
+    mcmc: bool,
 }
 
 #[derive(Serialize)]
@@ -121,6 +125,7 @@ pub fn params(args: &Args) -> anyhow::Result<SimulationParams> {
         adaptive_window: args.adaptive_window,
         candidates: args.candidates,
         restarts: args.restarts,
+        fully_bayesian: args.mcmc,
         ..SimulationParams::thesis(function, rule, threshold, pw)
     })
 }
