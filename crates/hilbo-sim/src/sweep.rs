@@ -645,7 +645,10 @@ mod tests {
         assert!(f.check().is_ok());
         let mcmc: Vec<_> = f.configs.iter().filter(|c| c.fully_bayesian).collect();
         assert_eq!(mcmc.len(), 8);
-        assert!(mcmc.iter().all(|c| c.rule == RuleKind::Fixed && c.id().ends_with("-mcmc")));
+        assert!(
+            mcmc.iter()
+                .all(|c| c.rule == RuleKind::Fixed && c.id().ends_with("-mcmc"))
+        );
         assert!(!g.configs.iter().any(|c| c.fully_bayesian));
     }
 
