@@ -190,6 +190,12 @@ pub struct ExperimentConfig {
     /// [0, 600] (default 30): under the simulated clock the proposal is
     /// delivered at `start + mcmc_compute_s`.
     pub mcmc_compute_s: f64,
+    /// Hyperparameter samples kept by the MCMC chain, in 1..=256 (default
+    /// 32): the acquisition is averaged over them.
+    pub mcmc_samples: usize,
+    /// Chain sweeps discarded before the first kept sample, in 0..=2000
+    /// (default 64; the chain starts at the MAP fit).
+    pub mcmc_burn_in: usize,
     /// Energy equation (default `brockway`).
     pub energy_equation: EnergyPreset,
     /// Body mass (kg) to report W/kg, in [20, 250] (default: W).
@@ -218,6 +224,8 @@ impl Default for ExperimentConfig {
             silence_s: 20.0,
             mcmc: false,
             mcmc_compute_s: 30.0,
+            mcmc_samples: 32,
+            mcmc_burn_in: 64,
             energy_equation: EnergyPreset::Brockway,
             body_mass_kg: None,
             baseline: None,
@@ -385,6 +393,12 @@ impl ExperimentConfig {
         in_range("break_min", self.break_min, 0.0, 60.0)?;
         in_range("silence_s", self.silence_s, 5.0, 600.0)?;
         in_range("mcmc_compute_s", self.mcmc_compute_s, 0.0, 600.0)?;
+        if !(1..=256).contains(&self.mcmc_samples) {
+            return Err(bad("mcmc_samples", self.mcmc_samples, "in 1..=256"));
+        }
+        if self.mcmc_burn_in > 2000 {
+            return Err(bad("mcmc_burn_in", self.mcmc_burn_in, "in 0..=2000"));
+        }
         let mut energy = EnergyEquation::preset(self.energy_equation);
         if let Some(kg) = self.body_mass_kg {
             in_range("body_mass_kg", kg, 20.0, 250.0)?;
@@ -508,6 +522,21 @@ mod tests {
         };
         let msg = c.check().unwrap_err().to_string();
         assert!(msg.contains("exploration[0]"), "{msg}");
+        let c = ExperimentConfig {
+            mcmc_samples: 0,
+            ..ExperimentConfig::default()
+        };
+        let msg = c.check().unwrap_err().to_string();
+        assert!(
+            msg.contains("mcmc_samples") && msg.contains("1..=256"),
+            "{msg}"
+        );
+        let c = ExperimentConfig {
+            mcmc_burn_in: 5000,
+            ..ExperimentConfig::default()
+        };
+        let msg = c.check().unwrap_err().to_string();
+        assert!(msg.contains("mcmc_burn_in"), "{msg}");
     }
 
     #[test]

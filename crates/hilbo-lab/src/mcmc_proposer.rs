@@ -55,10 +55,23 @@ impl McmcProposer {
         }
     }
 
-    /// The default chain ([`McmcParams::default`]: 64 burn-in sweeps, 32
-    /// samples, thinning 2) seeded from the experiment's seed.
+    /// The chain of the experiment: its `mcmc_samples` and `mcmc_burn_in`
+    /// (checked with the experiment), the other settings of
+    /// [`McmcParams::default`] (thinning 2), seeded from its seed.
     pub fn from_experiment(experiment: &CheckedExperiment) -> Self {
-        Self::new(McmcConfig::default().with_seed(experiment.raw().seed))
+        let raw = experiment.raw();
+        let params = McmcParams {
+            samples: raw.mcmc_samples,
+            burn_in: raw.mcmc_burn_in,
+            seed: raw.seed,
+            ..McmcParams::default()
+        };
+        // A checked experiment has samples >= 1, and the other settings
+        // are the defaults, which are valid.
+        let config = params
+            .check()
+            .unwrap_or_else(|_| McmcConfig::default().with_seed(raw.seed));
+        Self::new(config)
     }
 
     /// The chain settings.
@@ -141,6 +154,21 @@ mod tests {
         assert!(s.space.check(&pa.x).is_ok());
         assert_eq!(pa.observations, 6);
         assert_eq!(a.computed(), 1);
+    }
+
+    #[test]
+    fn the_experiment_sets_the_chain() {
+        let raw = crate::config::ExperimentConfig {
+            seed: 11,
+            mcmc_samples: 5,
+            mcmc_burn_in: 7,
+            ..Default::default()
+        };
+        let p = McmcProposer::from_experiment(&raw.check().expect("valid"));
+        assert_eq!(p.params().samples, 5);
+        assert_eq!(p.params().burn_in, 7);
+        assert_eq!(p.params().seed, 11);
+        assert_eq!(p.params().thinning, McmcParams::default().thinning);
     }
 
     #[test]
