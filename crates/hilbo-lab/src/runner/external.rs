@@ -342,8 +342,18 @@ impl State {
                         _ => None,
                     }
                 }, if worker_alive => {
-                    if let Some((job, p)) = r {
-                        self.deliver(lp, job, p, hooks)?;
+                    match r {
+                        Some((job, p)) => self.deliver(lp, job, p, hooks)?,
+                        // The worker is gone (a closed channel answers at
+                        // once, so waiting on it again would spin): MAP
+                        // proposals from now on.
+                        None => {
+                            hooks.notice(
+                                "the background proposer stopped: MAP proposals from now on",
+                            );
+                            lp.pending = None;
+                            *bg = Background::None;
+                        }
                     }
                     continue;
                 }
