@@ -103,4 +103,29 @@ fn progress_lines_and_bad_config() {
         "{err}"
     );
     assert!(!dir.path().join("x.sqlite").exists());
+    // Beside an existing journal, a bad config or source is still named as
+    // such; a good one is refused for the journal.
+    std::fs::write(dir.path().join("x.sqlite"), "").unwrap();
+    for (args, needle) in [
+        (
+            vec!["run", "--config", "bad.toml", "--journal", "x.sqlite"],
+            "max_breaths",
+        ),
+        (
+            vec![
+                "run",
+                "--source",
+                "tcp://0.0.0.0:5555",
+                "--journal",
+                "x.sqlite",
+            ],
+            "loopback",
+        ),
+        (vec!["run", "--journal", "x.sqlite"], "exists already"),
+    ] {
+        let out = hilbo(dir.path(), &args);
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
 }

@@ -187,16 +187,7 @@ struct Plan {
 fn plan(args: &Args) -> anyhow::Result<Plan> {
     let (journal, resume) = match &args.resume {
         Some(p) => (p.clone(), true),
-        None => {
-            if args.journal.exists() {
-                anyhow::bail!(
-                    "the journal {} exists already: pass --resume {} to continue it, or another --journal",
-                    args.journal.display(),
-                    args.journal.display()
-                );
-            }
-            (args.journal.clone(), false)
-        }
+        None => (args.journal.clone(), false),
     };
     let (config, journaled_source) = if resume {
         let j = Journal::open_read_only(&journal)
@@ -246,6 +237,15 @@ fn plan(args: &Args) -> anyhow::Result<Plan> {
         },
     )
     .with_context(|| format!("--source {source_text}"))?;
+    // A bad config or source is reported as such, before the journal.
+    config.clone().check()?;
+    if !resume && journal.exists() {
+        anyhow::bail!(
+            "the journal {} exists already: pass --resume {} to continue it, or another --journal",
+            journal.display(),
+            journal.display()
+        );
+    }
     Ok(Plan {
         source_text,
         source,
@@ -261,8 +261,8 @@ fn plan(args: &Args) -> anyhow::Result<Plan> {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let device =
         DeviceTarget::parse(&args.device).with_context(|| format!("--device {}", args.device))?;
+    // Checked before touching the journal, so a bad config leaves no file.
     let plan = plan(&args)?;
-    // Check before touching the journal, so a bad config leaves no file.
     let checked = plan.config.clone().check()?;
     let mut mcmc = checked
         .raw()
