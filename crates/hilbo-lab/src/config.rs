@@ -183,6 +183,12 @@ pub struct ExperimentConfig {
     /// Seconds without a breath before the cart counts as silent, in
     /// [5, 600] (default 20).
     pub silence_s: f64,
+    /// The largest forward jump (s) of the cart's clock from the session
+    /// clock that a breath may make, in [5, 3600] (default 60): a breath
+    /// further ahead is rejected as `time_jump` and moves no clock, until 5
+    /// consecutive breaths agree on the new clock (see
+    /// [`crate::engine`], *Session clock*).
+    pub max_breath_gap_s: f64,
     /// Ask for a fully Bayesian (MCMC) proposal at the start of every
     /// optimisation evaluation (default false: MAP only).
     pub mcmc: bool,
@@ -222,6 +228,7 @@ impl Default for ExperimentConfig {
             budget_min: 40.0,
             break_min: 5.0,
             silence_s: 20.0,
+            max_breath_gap_s: 60.0,
             mcmc: false,
             mcmc_compute_s: 30.0,
             mcmc_samples: 32,
@@ -392,6 +399,7 @@ impl ExperimentConfig {
         }
         in_range("break_min", self.break_min, 0.0, 60.0)?;
         in_range("silence_s", self.silence_s, 5.0, 600.0)?;
+        in_range("max_breath_gap_s", self.max_breath_gap_s, 5.0, 3600.0)?;
         in_range("mcmc_compute_s", self.mcmc_compute_s, 0.0, 600.0)?;
         if !(1..=256).contains(&self.mcmc_samples) {
             return Err(bad("mcmc_samples", self.mcmc_samples, "in 1..=256"));

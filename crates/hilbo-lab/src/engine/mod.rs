@@ -53,6 +53,37 @@
 //!
 //! Every setting in a [`Action::SetDevice`] has passed the safety guard.
 //!
+//! # Session clock
+//!
+//! The session clock `t_s` is the latest time of a start, tick, command,
+//! device event or **accepted** breath; it moves only forward. A breath at
+//! cart time `t` is judged against it before the breath filter sees it:
+//!
+//! - `|t| > MAX_CART_TIME_S` ([`MAX_CART_TIME_S`], 1e10 s) is rejected as
+//!   `time_out_of_range`;
+//! - once the session runs, `t - t_s > max_breath_gap_s` (default 60 s) is
+//!   rejected as `time_jump`. A rejected breath, whatever the reason, moves
+//!   no clock: not the session clock, not the filter's last time, so the
+//!   breaths after one implausible timestamp are accepted as before;
+//! - a genuine jump of the cart's clock (a cart restarted with a continuing
+//!   clock after minutes of silence, a replayed file with a gap) shows as
+//!   breaths that are all beyond the jump but agree with each other. When
+//!   [`REANCHOR_BREATHS`] (5) breaths in a row are each beyond the jump,
+//!   acceptable to the filter and at most `max_breath_gap_s` after the one
+//!   before, the fifth re-anchors the clock: the session clock moves to it
+//!   (the gap counts as session time, as a silence does), a `clock_jump`
+//!   alarm is raised and the running evaluation restarts its estimate. An
+//!   accepted breath on the old clock in between ends the run, so a single
+//!   bad timestamp, or a few scattered ones, never moves the clock.
+//!
+//! A breath counts for the evaluation in progress only if it was measured
+//! wholly after its setting was sent: with `t_p` the previous accepted
+//! breath (the start time for the first) and `t_0` the evaluation's start,
+//! only if `t > t_0` and `t_p >= t_0`. The breath that starts the session,
+//! the breath during which a tick ended the break (the break ends on the
+//! session clock, at the first tick at or after its end) and the breath
+//! that ends a hold are journaled but not attributed.
+//!
 //! # References
 //! - C. Liu (2018), thesis, 1.4, Chapters 2-4, Algorithm 2.
 
@@ -96,6 +127,63 @@ pub enum Phase {
     Validation,
     /// Finished.
     Done,
+}
+
+/// Consecutive breaths beyond `max_breath_gap_s` that must agree on a new
+/// cart clock before the session clock follows it (see the module
+/// documentation, *Session clock*).
+pub const REANCHOR_BREATHS: usize = 5;
+
+/// The largest magnitude of a cart timestamp (s) the engine takes: about
+/// 317 years, far beyond a Unix-epoch clock (1.8e9 s), yet small enough
+/// that a tick of 0.1 s still changes the number (`f64` spacing at 1e10 is
+/// 2e-6 s).
+pub const MAX_CART_TIME_S: f64 = 1.0e10;
+
+/// How a breath relates to the session clock, judged before it is handled
+/// ([`Engine::admission`]); handling it gives the same verdict.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Admission {
+    /// Plausible and accepted by the breath filter: the session clock moves
+    /// to its time.
+    Accepted,
+    /// The last of [`REANCHOR_BREATHS`] consecutive, mutually consistent
+    /// breaths beyond `max_breath_gap_s`: the session clock re-anchors to it
+    /// (an alarm; the evaluation restarts).
+    Reanchor {
+        /// How far ahead of the session clock it is (s).
+        jump_s: f64,
+    },
+    /// Rejected, with the reason journaled; the session clock stays.
+    Rejected {
+        /// `time_jump`, `time_out_of_range` or a breath filter reason.
+        reason: String,
+    },
+}
+
+impl Admission {
+    /// Whether handling the breath moves the session clock.
+    pub fn moves_clock(&self) -> bool {
+        !matches!(self, Admission::Rejected { .. })
+    }
+}
+
+/// A run of breaths beyond the allowed jump that agree with each other.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct JumpRun {
+    last_s: f64,
+    count: usize,
+}
+
+/// How the clock checks classify a breath before the filter sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum ClockClass {
+    /// Rejected by the clock checks (reason), with the jump run to keep.
+    Rejected(&'static str, Option<JumpRun>),
+    /// Up to the breath filter.
+    Filter,
+    /// Re-anchor (the filter accepts it).
+    Reanchor(f64),
 }
 
 /// An operator command (CLI or dashboard).
@@ -242,6 +330,10 @@ pub enum AlarmKind {
     ProposalFailed,
     /// The estimator or the stopping rule failed on a breath.
     EstimatorFailed,
+    /// The cart's clock jumped beyond `max_breath_gap_s` and
+    /// [`REANCHOR_BREATHS`] consecutive breaths agreed on the new clock: the
+    /// session clock followed it and the evaluation restarted.
+    ClockJump,
 }
 
 impl AlarmKind {
@@ -254,6 +346,7 @@ impl AlarmKind {
             AlarmKind::OverrideRefused => "override_refused",
             AlarmKind::ProposalFailed => "proposal_failed",
             AlarmKind::EstimatorFailed => "estimator_failed",
+            AlarmKind::ClockJump => "clock_jump",
         }
     }
 }
@@ -824,6 +917,11 @@ pub struct Engine {
     previous: Option<Estimate>,
     incumbent: Option<Incumbent>,
     last_breath_s: f64,
+    /// Breaths beyond `max_breath_gap_s` in a row that agree with each
+    /// other.
+    jump_run: Option<JumpRun>,
+    /// Breaths rejected by the clock checks (not by the filter).
+    clock_rejected: usize,
     paused: bool,
     silent: bool,
     device_fault: bool,
@@ -888,6 +986,8 @@ impl Engine {
             previous: None,
             incumbent: None,
             last_breath_s: 0.0,
+            jump_run: None,
+            clock_rejected: 0,
             paused: false,
             silent: false,
             device_fault: false,
@@ -908,6 +1008,77 @@ impl Engine {
     /// The phase.
     pub fn phase(&self) -> Phase {
         self.phase
+    }
+
+    /// The session clock (s): the latest time of a start, tick, command,
+    /// device event or accepted breath.
+    pub fn now_s(&self) -> f64 {
+        self.time_s
+    }
+
+    /// How the breath `(time_s, vo2, vco2)` would be handled now, without
+    /// handling it: whether it is accepted and moves the session clock, or
+    /// re-anchors it, or is rejected (and why). A runner asks this before it
+    /// inserts the ticks a breath's time implies, so that a rejected breath
+    /// moves no clock.
+    pub fn admission(&self, time_s: f64, vo2_ml_min: f64, vco2_ml_min: f64) -> Admission {
+        let breath = Breath::new(time_s, vo2_ml_min, vco2_ml_min);
+        match self.clock_class(&breath) {
+            ClockClass::Rejected(reason, _) => Admission::Rejected {
+                reason: reason.to_string(),
+            },
+            ClockClass::Reanchor(jump_s) => Admission::Reanchor { jump_s },
+            ClockClass::Filter => match self.filter.clone().check(&breath) {
+                BreathVerdict::Accepted { .. } => Admission::Accepted,
+                BreathVerdict::Rejected(r) => Admission::Rejected {
+                    reason: r.as_str().to_string(),
+                },
+            },
+        }
+    }
+
+    /// The clock checks of a breath (see the module documentation): a
+    /// timestamp beyond [`MAX_CART_TIME_S`] is out of range; once the
+    /// session runs, one more than `max_breath_gap_s` ahead of the session
+    /// clock is a jump, unless it is the [`REANCHOR_BREATHS`]-th of
+    /// consecutive jumped breaths, each at most `max_breath_gap_s` after the
+    /// one before and each acceptable to the filter.
+    fn clock_class(&self, b: &Breath) -> ClockClass {
+        let t = b.time_s;
+        if !t.is_finite() {
+            return ClockClass::Filter;
+        }
+        if t.abs() > MAX_CART_TIME_S {
+            return ClockClass::Rejected("time_out_of_range", self.jump_run);
+        }
+        if self.phase == Phase::Idle {
+            return ClockClass::Filter;
+        }
+        let gap = self.config.raw().max_breath_gap_s;
+        let jump = t - self.time_s;
+        if jump <= gap {
+            return ClockClass::Filter;
+        }
+        if !self.filter.clone().check(b).is_accepted() {
+            // Implausible gases: the filter's reason, and no vote for a new
+            // clock.
+            return ClockClass::Filter;
+        }
+        let run = match self.jump_run {
+            Some(r) if t > r.last_s && t - r.last_s <= gap => JumpRun {
+                last_s: t,
+                count: r.count + 1,
+            },
+            _ => JumpRun {
+                last_s: t,
+                count: 1,
+            },
+        };
+        if run.count >= REANCHOR_BREATHS {
+            ClockClass::Reanchor(jump)
+        } else {
+            ClockClass::Rejected("time_jump", Some(run))
+        }
     }
 
     /// Whether the engine waits for a [`Event::DeviceAck`] after a fault.
@@ -1262,6 +1433,16 @@ impl Engine {
 
     fn on_breath(&mut self, time_s: f64, vo2: f64, vco2: f64, out: &mut Vec<Action>) {
         let breath = Breath::new(time_s, vo2, vco2);
+        let class = self.clock_class(&breath);
+        if let ClockClass::Rejected(reason, run) = class {
+            self.jump_run = run;
+            self.clock_rejected += 1;
+            out.push(Action::BreathRejected {
+                time_s,
+                reason: reason.to_string(),
+            });
+            return;
+        }
         match self.filter.check(&breath) {
             BreathVerdict::Rejected(reason) => {
                 out.push(Action::BreathRejected {
@@ -1272,11 +1453,30 @@ impl Engine {
             }
             BreathVerdict::Accepted { .. } => {}
         }
+        self.jump_run = None;
+        // The breath covers the interval since the previous accepted one.
+        let previous_s = self.last_breath_s;
+        let clock_before = self.time_s;
         if time_s > self.time_s {
             self.time_s = time_s;
         }
         self.last_breath_s = time_s;
-        if self.silent {
+        if let ClockClass::Reanchor(jump) = class {
+            self.silent = false;
+            self.alarm(
+                AlarmKind::ClockJump,
+                format!(
+                    "the cart's clock jumped {jump:.1} s ahead (from {clock_before:.1} s to \
+                     {time_s:.1} s) and {REANCHOR_BREATHS} consecutive breaths agree: the \
+                     session clock follows it, the evaluation restarts"
+                ),
+                out,
+            );
+            if let Some(c) = self.current.as_mut() {
+                c.held.get_or_insert_with(|| "clock_jump".into());
+            }
+            self.release_hold(out);
+        } else if self.silent {
             self.silent = false;
             self.alarm(AlarmKind::CartBack, "breaths are back".into(), out);
             self.release_hold(out);
@@ -1289,6 +1489,12 @@ impl Engine {
             return;
         };
         if !measuring || cur.held.is_some() {
+            return;
+        }
+        // Only a breath measured wholly after the setting was sent counts
+        // for it: not the breath that started the session, nor the one
+        // during which a tick ended the break or a hold.
+        if !(time_s > cur.start_s && previous_s >= cur.start_s) {
             return;
         }
         let power = self.config.energy().power(vo2, vco2);
@@ -1573,7 +1779,7 @@ impl Engine {
             fixed_window_evaluations: fixed,
             evaluations_saved: opt.len() as f64 - fixed,
             breaths_accepted: report.accepted,
-            breaths_rejected: report.rejected_total(),
+            breaths_rejected: report.rejected_total() + self.clock_rejected,
             malformed: self.malformed,
             alarms: self.alarms.len(),
             validation: self.validation.clone(),
@@ -1759,7 +1965,7 @@ impl Engine {
             alarms: self.alarms.clone(),
             paused: self.paused,
             breaths_accepted: report.accepted,
-            breaths_rejected: report.rejected_total(),
+            breaths_rejected: report.rejected_total() + self.clock_rejected,
             malformed: self.malformed,
             rule: RuleView::new(&self.rule_config, self.config.raw().stopping.adaptive),
         }

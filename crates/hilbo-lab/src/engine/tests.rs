@@ -245,7 +245,18 @@ fn cart_silence_alarms_zeroes_and_restarts() {
     let cur = engine.snapshot().current.unwrap();
     assert!(cur.held.is_none());
     assert_eq!(cur.start_s, 42.0);
-    assert_eq!(cur.estimates.len(), 1);
+    // The breath that ended the silence was measured without assistance:
+    // not counted; the next one is.
+    assert_eq!(cur.estimates.len(), 0);
+    let a = engine.handle(&Event::Breath {
+        time_s: 44.5,
+        vo2_ml_min: 1000.0,
+        vco2_ml_min: 850.0,
+    });
+    assert!(
+        a.iter()
+            .any(|a| matches!(a, Action::Decision(d) if d.step == 1 && d.elapsed_s == 2.5))
+    );
 }
 
 #[test]
@@ -272,14 +283,21 @@ fn pause_resume_and_override() {
         time_s: 4.0,
         command: OperatorCommand::Resume,
     });
+    // The breath at 5 s began before the resume at 4 s: not counted.
     let a = engine.handle(&Event::Breath {
         time_s: 5.0,
         vo2_ml_min: 1000.0,
         vco2_ml_min: 850.0,
     });
+    assert!(!a.iter().any(|a| matches!(a, Action::Decision(_))));
+    let a = engine.handle(&Event::Breath {
+        time_s: 5.5,
+        vo2_ml_min: 1000.0,
+        vco2_ml_min: 850.0,
+    });
     assert!(
         a.iter()
-            .any(|a| matches!(a, Action::Decision(d) if d.step == 1 && d.elapsed_s == 1.0))
+            .any(|a| matches!(a, Action::Decision(d) if d.step == 1 && d.elapsed_s == 1.5))
     );
     let a = engine.handle(&Event::Command {
         time_s: 6.0,
@@ -590,4 +608,269 @@ fn a_clone_continues_exactly_like_the_original() {
         );
     }
     assert_eq!(a.summary(), b.summary());
+}
+
+fn breath_at(t: f64) -> Event {
+    Event::Breath {
+        time_s: t,
+        vo2_ml_min: 1000.0,
+        vco2_ml_min: 850.0,
+    }
+}
+
+fn decisions(actions: &[Action]) -> Vec<&DecisionRecord> {
+    actions
+        .iter()
+        .filter_map(|a| match a {
+            Action::Decision(d) => Some(d),
+            _ => None,
+        })
+        .collect()
+}
+
+fn rejection(actions: &[Action]) -> Option<&str> {
+    actions.iter().find_map(|a| match a {
+        Action::BreathRejected { reason, .. } => Some(reason.as_str()),
+        _ => None,
+    })
+}
+
+/// Handle a breath and check that [`Engine::admission`] foretold the verdict.
+fn breathe(engine: &mut Engine, t: f64, vo2: f64, vco2: f64) -> Vec<Action> {
+    let before = engine.admission(t, vo2, vco2);
+    let actions = engine.handle(&Event::Breath {
+        time_s: t,
+        vo2_ml_min: vo2,
+        vco2_ml_min: vco2,
+    });
+    match &before {
+        Admission::Rejected { reason } => {
+            assert_eq!(rejection(&actions), Some(reason.as_str()), "at {t}")
+        }
+        _ => assert_eq!(rejection(&actions), None, "at {t}: {before:?}"),
+    }
+    let reanchored = actions.iter().any(|a| {
+        matches!(
+            a,
+            Action::Alarm(AlarmRecord {
+                kind: AlarmKind::ClockJump,
+                ..
+            })
+        )
+    });
+    assert_eq!(
+        reanchored,
+        matches!(before, Admission::Reanchor { .. }),
+        "at {t}"
+    );
+    actions
+}
+
+#[test]
+fn the_first_breath_of_the_session_is_not_counted_for_the_first_setting() {
+    let mut engine = Engine::new(small().check().unwrap()).unwrap();
+    // An external cart: the session starts at the first breath's time, and
+    // that breath was measured before the first setting was sent.
+    let start = engine.handle(&Event::Start { time_s: 10.0 });
+    assert!(start.iter().any(|a| matches!(
+        a,
+        Action::EvaluationStarted { index: 0, time_s, .. } if *time_s == 10.0
+    )));
+    let first = breathe(&mut engine, 10.0, 1000.0, 850.0);
+    assert!(decisions(&first).is_empty(), "{first:?}");
+    assert_eq!(engine.snapshot().breaths_accepted, 1);
+    let second = breathe(&mut engine, 12.5, 1000.0, 850.0);
+    let d = decisions(&second);
+    assert_eq!(d.len(), 1);
+    assert_eq!((d[0].evaluation, d[0].step), (0, 1));
+    assert_eq!(d[0].elapsed_s, 2.5);
+    // The virtual subject starts at 0 and breathes after it: its first
+    // breath counts.
+    let mut v = Engine::new(small().check().unwrap()).unwrap();
+    v.handle(&Event::Start { time_s: 0.0 });
+    assert_eq!(decisions(&breathe(&mut v, 2.5, 1000.0, 850.0)).len(), 1);
+}
+
+#[test]
+fn the_break_ends_on_a_tick_and_the_breath_spanning_it_is_not_counted() {
+    let mut engine = Engine::new(small().check().unwrap()).unwrap();
+    engine.handle(&Event::Start { time_s: 0.0 });
+    // Breaths every 2.5 s; ticks on the grid 1 + 5 k, each before the first
+    // breath after it (as a runner orders them).
+    let mut t = 0.0;
+    let mut next_tick = 1.0;
+    let mut break_start = None;
+    let step = |engine: &mut Engine, t: f64, next_tick: &mut f64| {
+        while *next_tick < t {
+            engine.handle(&Event::Tick { time_s: *next_tick });
+            *next_tick += 5.0;
+        }
+        breathe(engine, t, 1000.0, 850.0)
+    };
+    while break_start.is_none() {
+        t += 2.5;
+        for a in step(&mut engine, t, &mut next_tick) {
+            if let Action::PhaseChanged {
+                to: Phase::Break,
+                time_s,
+                ..
+            } = a
+            {
+                break_start = Some(time_s);
+            }
+        }
+        assert!(t < 2000.0, "exploration never ended");
+    }
+    let break_end = break_start.unwrap() + 60.0;
+    // Breaths in the break up to its end: none counted, and a breath at or
+    // after the end does not end it.
+    while t < break_end {
+        t += 2.5;
+        let a = step(&mut engine, t, &mut next_tick);
+        assert!(decisions(&a).is_empty());
+    }
+    assert_eq!(engine.phase(), Phase::Break);
+    // The break ends on the session clock: the first tick at or after its end.
+    let tick = next_tick;
+    assert!(tick >= break_end && tick > t, "{tick} {t} {break_end}");
+    let actions = engine.handle(&Event::Tick { time_s: tick });
+    assert_eq!(engine.phase(), Phase::Optimisation);
+    assert!(actions.iter().any(|a| matches!(
+        a,
+        Action::EvaluationStarted { phase: Phase::Optimisation, time_s, .. } if *time_s == tick
+    )));
+    let index = engine.snapshot().current.unwrap().index;
+    // The breath after the tick began before it (its predecessor is older
+    // than the setting): journaled, not counted.
+    let spanning = breathe(&mut engine, t + 2.5, 1000.0, 850.0);
+    assert!(decisions(&spanning).is_empty(), "{spanning:?}");
+    let next = breathe(&mut engine, t + 5.0, 1000.0, 850.0);
+    let d = decisions(&next);
+    assert_eq!(d.len(), 1);
+    assert_eq!((d[0].evaluation, d[0].step), (index, 1));
+    assert_eq!(d[0].elapsed_s, t + 5.0 - tick);
+}
+
+#[test]
+fn an_implausible_breath_moves_no_clock() {
+    let mut engine = Engine::new(small().check().unwrap()).unwrap();
+    engine.handle(&Event::Start { time_s: 10.0 });
+    breathe(&mut engine, 10.0, 1000.0, 850.0);
+    breathe(&mut engine, 12.5, 1000.0, 850.0);
+    for (t, vo2, vco2, reason) in [
+        (1e17, 1000.0, 850.0, "time_out_of_range"),
+        (1e6, 1000.0, 850.0, "time_jump"),
+        (1e6, 5.0, 5.0, "vo2_out_of_range"),
+        (73.0, 1000.0, 850.0, "time_jump"),
+    ] {
+        let a = breathe(&mut engine, t, vo2, vco2);
+        assert_eq!(rejection(&a), Some(reason), "{t}");
+        assert_eq!(engine.now_s(), 12.5, "{t} moved the clock");
+        assert!(!a.iter().any(|a| matches!(a, Action::Alarm(_))), "{a:?}");
+    }
+    // The later good breaths are accepted and counted.
+    for (k, t) in [15.0, 17.5, 72.5].into_iter().enumerate() {
+        let a = breathe(&mut engine, t, 1000.0, 850.0);
+        assert_eq!(decisions(&a)[0].step, k + 2, "{t}");
+        assert_eq!(engine.now_s(), t);
+    }
+    let s = engine.snapshot();
+    assert_eq!((s.breaths_accepted, s.breaths_rejected), (5, 4));
+    engine.handle(&Event::Command {
+        time_s: engine.now_s(),
+        command: OperatorCommand::Stop,
+    });
+    let summary = engine.summary().unwrap();
+    assert_eq!(summary.time_used_s, 72.5);
+    assert_eq!(summary.breaths_rejected, 4);
+}
+
+#[test]
+fn five_agreeing_breaths_re_anchor_the_clock_and_one_never_does() {
+    let config = ExperimentConfig {
+        exploration: ExplorationSpec::Count(3),
+        max_breaths: 40,
+        max_seconds: 600.0,
+        ..small()
+    };
+    let mut engine = Engine::new(config.check().unwrap()).unwrap();
+    engine.handle(&Event::Start { time_s: 0.0 });
+    let mut t = 0.0;
+    for _ in 0..8 {
+        t += 2.5;
+        breathe(&mut engine, t, 1000.0, 850.0);
+    }
+    // Scattered far-ahead timestamps between good breaths never re-anchor.
+    for k in 0..12 {
+        let a = breathe(&mut engine, 500.0 + 2.5 * f64::from(k), 1000.0, 850.0);
+        assert_eq!(rejection(&a), Some("time_jump"));
+        t += 2.5;
+        assert_eq!(decisions(&breathe(&mut engine, t, 1000.0, 850.0)).len(), 1);
+    }
+    // Four ahead, then an implausible one (no vote), then one more that
+    // agrees: the fifth vote re-anchors.
+    let gap_end = t + 120.0;
+    for k in 0..4 {
+        let tk = gap_end + 2.5 * f64::from(k);
+        assert_eq!(
+            engine.admission(tk, 1000.0, 850.0),
+            Admission::Rejected {
+                reason: "time_jump".into()
+            }
+        );
+        breathe(&mut engine, tk, 1000.0, 850.0);
+        assert_eq!(engine.now_s(), t);
+    }
+    let a = breathe(&mut engine, gap_end + 9.0, 5.0, 5.0);
+    assert_eq!(rejection(&a), Some("vo2_out_of_range"));
+    let fifth = gap_end + 10.0;
+    match engine.admission(fifth, 1000.0, 850.0) {
+        Admission::Reanchor { jump_s } => assert_eq!(jump_s, fifth - t),
+        other => panic!("{other:?}"),
+    }
+    let a = breathe(&mut engine, fifth, 1000.0, 850.0);
+    assert_eq!(engine.now_s(), fifth);
+    assert!(
+        decisions(&a).is_empty(),
+        "the re-anchoring breath is not counted"
+    );
+    let current = engine.snapshot().current.unwrap();
+    assert_eq!(current.start_s, fifth, "the evaluation restarts");
+    assert!(current.estimates.is_empty() && current.held.is_none());
+    assert!(a.iter().any(|a| matches!(
+        a,
+        Action::SetDevice {
+            command: DeviceCommand::Assist(_)
+        }
+    )));
+    let next = breathe(&mut engine, fifth + 2.5, 1000.0, 850.0);
+    let d = decisions(&next);
+    assert_eq!((d[0].step, d[0].elapsed_s), (1, 2.5));
+    // The old clock is now behind.
+    let a = breathe(&mut engine, t + 2.5, 1000.0, 850.0);
+    assert_eq!(rejection(&a), Some("time_backwards"));
+    let alarms = engine.snapshot().alarms;
+    assert_eq!(
+        alarms
+            .iter()
+            .filter(|a| a.kind == AlarmKind::ClockJump)
+            .count(),
+        1
+    );
+}
+
+#[test]
+fn max_breath_gap_s_is_checked() {
+    for bad in [1.0, 4.9, 3601.0, f64::NAN] {
+        let e = ExperimentConfig {
+            max_breath_gap_s: bad,
+            ..ExperimentConfig::default()
+        }
+        .check()
+        .unwrap_err();
+        assert!(e.to_string().contains("max_breath_gap_s"), "{e}");
+    }
+    let c = ExperimentConfig::from_toml("max_breath_gap_s = 120.0").unwrap();
+    assert_eq!(c.check().unwrap().raw().max_breath_gap_s, 120.0);
+    assert_eq!(ExperimentConfig::default().max_breath_gap_s, 60.0);
 }

@@ -14,10 +14,15 @@
 //! Ticks fall on the grid `t_start + k tick_s` of session time, from two
 //! places, whichever comes first:
 //!
-//! - the cart's timestamps: before a breath at `t`, a tick for every grid
-//!   point below `t` not yet ticked (at most [`MAX_CATCH_UP_TICKS`]; a
-//!   longer jump keeps the last ones). A gap in the timestamps is thus seen
-//!   as silence even in a replay at `--speed max`;
+//! - the cart's timestamps: before a breath at `t` that the engine admits
+//!   ([`Engine::admission`]), a tick for every grid point below `t` not yet
+//!   ticked (at most [`MAX_CATCH_UP_TICKS`]; a longer jump keeps the last
+//!   ones; the loop ends even where `tick_s` is below the spacing of `f64`).
+//!   A gap in the timestamps is thus seen as silence even in a replay at
+//!   `--speed max`. A breath the engine rejects (a far-future timestamp, a
+//!   jump beyond `max_breath_gap_s`, implausible gases) inserts no tick and
+//!   moves neither the cart clock nor the pacing of a file; a breath that
+//!   re-anchors the session clock restarts the grid at its time;
 //! - for a TCP source, the wall clock, while the cart says nothing: the
 //!   session time is extrapolated as `t_last + s * wall time since the last
 //!   breath was handled`, where `s` is the speed factor (`--speed`, 1 for a
@@ -76,10 +81,12 @@ use hilbo_core::optimizer::{OptimizerState, Proposal};
 
 use crate::clock::{CartClock, CartStep, Speed};
 use crate::config::ExperimentConfig;
-use crate::engine::{Engine, Event, OperatorCommand, Phase, Summary};
+use crate::engine::{Admission, Engine, Event, MAX_CART_TIME_S, OperatorCommand, Phase, Summary};
 use crate::source::{ExternalSource, SourceItem, SourceSpec};
 
-use super::{BackgroundProposer, Loop, RunError, RunOptions, SessionHooks, open_journal};
+use super::{
+    BackgroundProposer, Loop, RunError, RunOptions, SessionHooks, clock_time, open_journal,
+};
 
 /// The longest wall-clock wait between two polls of the operator.
 pub const POLL: Duration = Duration::from_millis(50);
@@ -235,15 +242,28 @@ impl State {
         hooks: &mut dyn SessionHooks,
     ) -> Result<(), RunError> {
         let tick_s = self.tick_s;
-        lp.replay(events, hooks, |_, ev| {
+        lp.replay(events, hooks, |lp, ev| {
             match ev {
                 Event::Start { time_s } => {
                     self.started = true;
                     self.next_tick = time_s + tick_s;
                 }
                 Event::Tick { time_s } => self.next_tick = time_s + tick_s,
-                Event::Breath { time_s, .. } => {
-                    self.cart.observe(*time_s);
+                Event::Breath {
+                    time_s,
+                    vo2_ml_min,
+                    vco2_ml_min,
+                } => {
+                    match lp.engine.admission(*time_s, *vo2_ml_min, *vco2_ml_min) {
+                        Admission::Accepted => {
+                            self.cart.observe(*time_s);
+                        }
+                        Admission::Reanchor { .. } => {
+                            self.cart.observe(*time_s);
+                            self.next_tick = time_s + tick_s;
+                        }
+                        Admission::Rejected { .. } => {}
+                    }
                     self.skip += 1;
                 }
                 Event::Malformed { .. } => self.skip += 1,
@@ -363,7 +383,7 @@ impl State {
             match next {
                 None => ended = true,
                 Some(item) if self.is_file => {
-                    let due = self.release(&item);
+                    let due = self.release(&lp.engine, &item);
                     self.held.push_back((item, due));
                 }
                 Some(item) => self.item(lp, bg, item, hooks)?,
@@ -372,13 +392,37 @@ impl State {
         Ok(())
     }
 
-    /// When a file item is released (None: now).
-    fn release(&mut self, item: &SourceItem) -> Option<Instant> {
-        let (SourceItem::Breath { time_s, .. }, Some(f)) = (item, self.pacing) else {
+    /// When a file item is released (None: now). Only a breath the engine
+    /// admits is paced: a rejected one (a far-future timestamp) is released
+    /// at once, and a re-anchoring one restarts the schedule.
+    fn release(&mut self, engine: &Engine, item: &SourceItem) -> Option<Instant> {
+        let (
+            SourceItem::Breath {
+                time_s,
+                vo2_ml_min,
+                vco2_ml_min,
+                ..
+            },
+            Some(f),
+        ) = (item, self.pacing)
+        else {
             return None;
         };
         if !time_s.is_finite() {
             return None;
+        }
+        let admission = if self.started {
+            engine.admission(*time_s, *vo2_ml_min, *vco2_ml_min)
+        } else {
+            Admission::Accepted
+        };
+        match admission {
+            Admission::Rejected { .. } => return None,
+            Admission::Reanchor { .. } => {
+                self.schedule = Some((*time_s, Instant::now(), *time_s));
+                return None;
+            }
+            Admission::Accepted => {}
         }
         match &mut self.schedule {
             None => {
@@ -409,17 +453,37 @@ impl State {
                 vco2_ml_min,
                 ..
             } => {
-                if !self.started && time_s.is_finite() {
-                    self.started = true;
-                    self.next_tick = time_s + self.tick_s;
-                    self.emit(lp, bg, Event::Start { time_s }, hooks)?;
-                } else if self.started && time_s.is_finite() {
-                    self.catch_up(lp, bg, time_s, hooks)?;
-                }
-                let advanced = matches!(
-                    self.cart.observe(time_s),
-                    CartStep::First | CartStep::Forward(_)
-                );
+                // Only a breath the engine admits moves the clocks (the
+                // session's, the cart's, the tick grid): a rejected one, a
+                // far-future timestamp above all, inserts no tick.
+                let admitted = if !self.started {
+                    let start = time_s.is_finite() && time_s.abs() <= MAX_CART_TIME_S;
+                    if start {
+                        self.started = true;
+                        self.next_tick = time_s + self.tick_s;
+                        self.emit(lp, bg, Event::Start { time_s }, hooks)?;
+                    }
+                    start
+                } else {
+                    match lp.engine.admission(time_s, vo2_ml_min, vco2_ml_min) {
+                        Admission::Accepted => {
+                            self.catch_up(lp, bg, time_s, hooks)?;
+                            true
+                        }
+                        Admission::Reanchor { .. } => {
+                            // The engine restarts the evaluation; the tick
+                            // grid restarts at the new clock.
+                            self.next_tick = time_s + self.tick_s;
+                            true
+                        }
+                        Admission::Rejected { .. } => false,
+                    }
+                };
+                let advanced = admitted
+                    && matches!(
+                        self.cart.observe(time_s),
+                        CartStep::First | CartStep::Forward(_)
+                    );
                 let breath = Event::Breath {
                     time_s,
                     vo2_ml_min,
@@ -455,7 +519,9 @@ impl State {
         }
     }
 
-    /// Ticks for the grid points below a breath at `t`.
+    /// Ticks for the grid points below a breath at `t`: at most
+    /// [`MAX_CATCH_UP_TICKS`] (a longer gap keeps the last ones), and the
+    /// loop ends even where adding `tick_s` no longer changes the number.
     fn catch_up(
         &mut self,
         lp: &mut Loop,
@@ -467,14 +533,27 @@ impl State {
         if gap > MAX_CATCH_UP_TICKS as f64 {
             self.next_tick += (gap - MAX_CATCH_UP_TICKS as f64) * self.tick_s;
         }
-        while self.next_tick < t && lp.engine.phase() != Phase::Done {
+        let mut n = 0;
+        while self.next_tick < t && lp.engine.phase() != Phase::Done && n <= MAX_CATCH_UP_TICKS {
             let tick = Event::Tick {
                 time_s: self.next_tick,
             };
-            self.next_tick += self.tick_s;
+            self.step_grid(t);
+            n += 1;
             self.emit(lp, bg, tick, hooks)?;
         }
         Ok(())
+    }
+
+    /// The next grid point; where `tick_s` is below the spacing of `f64`
+    /// at this time, the grid resumes at `limit` instead of standing still.
+    fn step_grid(&mut self, limit: f64) {
+        let next = self.next_tick + self.tick_s;
+        self.next_tick = if next > self.next_tick {
+            next
+        } else {
+            limit.max(self.next_tick) + self.tick_s
+        };
     }
 
     /// Ticks for the grid points the wall clock has passed since the last
@@ -497,9 +576,13 @@ impl State {
             let tick = Event::Tick {
                 time_s: self.next_tick,
             };
-            self.next_tick += self.tick_s;
+            let before = self.next_tick;
+            self.step_grid(t);
             n += 1;
             self.emit(lp, bg, tick, hooks)?;
+            if self.next_tick <= before {
+                break;
+            }
         }
         Ok(())
     }
@@ -513,7 +596,7 @@ impl State {
         event: Event,
         hooks: &mut dyn SessionHooks,
     ) -> Result<(), RunError> {
-        if let (Background::Simulated(p), Some(t)) = (&mut *bg, event.time_s()) {
+        if let (Background::Simulated(p), Some(t)) = (&mut *bg, clock_time(&lp.engine, &event)) {
             if let Some((due, job, state)) = lp.pending.take() {
                 if due <= t {
                     if let Some(proposal) = p.propose(&state) {

@@ -216,6 +216,24 @@ fn open_journal(
     })
 }
 
+/// The session time `event` moves the clock to: its time, for a breath only
+/// if the engine admits it (a rejected breath, a far-future timestamp above
+/// all, moves no clock; see [`crate::engine`], *Session clock*).
+pub(crate) fn clock_time(engine: &Engine, event: &Event) -> Option<f64> {
+    match event {
+        Event::Breath {
+            time_s,
+            vo2_ml_min,
+            vco2_ml_min,
+        } => engine
+            .admission(*time_s, *vo2_ml_min, *vco2_ml_min)
+            .moves_clock()
+            .then_some(*time_s)
+            .filter(|t| t.is_finite()),
+        other => other.time_s(),
+    }
+}
+
 /// The loop state shared by both runners.
 struct Loop {
     engine: Engine,
@@ -259,7 +277,7 @@ impl Loop {
     /// Journal `event`, hand it to the engine, apply the actions and show
     /// them to `hooks` (live).
     fn emit(&mut self, event: Event, hooks: &mut dyn SessionHooks) -> Result<(), RunError> {
-        if let Some(t) = event.time_s() {
+        if let Some(t) = clock_time(&self.engine, &event) {
             self.now = self.now.max(t);
         }
         let now = self.now;
@@ -302,7 +320,7 @@ impl Loop {
         }
         for (seq, ev) in events {
             each(self, ev)?;
-            if let Some(t) = ev.time_s() {
+            if let Some(t) = clock_time(&self.engine, ev) {
                 self.now = self.now.max(t);
             }
             let actions = self.engine.handle(ev);
