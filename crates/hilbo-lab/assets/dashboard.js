@@ -3,7 +3,9 @@
 (function () {
   "use strict";
   const STATIC = window.HILBO_STATIC;
-  const TOKEN = new URLSearchParams(location.search).get("token");
+  // The session token: in the page itself (every command needs it), or in
+  // the address the page was opened with.
+  const TOKEN = window.HILBO_TOKEN || new URLSearchParams(location.search).get("token");
   const $ = (id) => document.getElementById(id);
   const C = { blue: "#1f6fd1", green: "#1a9b5a", orange: "#e07b00", red: "#d33a2c", grey: "#8a96a3", purple: "#7a4fd0" };
   const band = (hex, a) => {

@@ -51,13 +51,17 @@ tune = false
 "#;
 
 fn http(port: u16, path: &str, auth: Option<&str>) -> u16 {
+    http_as(port, &format!("127.0.0.1:{port}"), path, auth)
+}
+
+fn http_as(port: u16, host: &str, path: &str, auth: Option<&str>) -> u16 {
     let mut s = TcpStream::connect(SocketAddr::from(([127, 0, 0, 1], port))).unwrap();
     let auth = auth
         .map(|t| format!("Authorization: Bearer {t}\r\n"))
         .unwrap_or_default();
     write!(
         s,
-        "GET {path} HTTP/1.1\r\nHost: localhost\r\n{auth}Connection: close\r\n\r\n"
+        "GET {path} HTTP/1.1\r\nHost: {host}\r\n{auth}Connection: close\r\n\r\n"
     )
     .unwrap();
     let mut out = String::new();
@@ -199,6 +203,25 @@ fn the_dashboard_in_a_real_browser() {
     assert_eq!(http(port, "/api/state", Some("not-the-token")), 403);
     assert_eq!(http(port, "/api/events?token=0123", None), 403);
     assert_eq!(http(port, "/api/state", Some(token)), 200);
+    // A rebound name is refused even with the token.
+    assert_eq!(
+        http_as(
+            port,
+            &format!("evil.example:{port}"),
+            "/api/state",
+            Some(token)
+        ),
+        421
+    );
+    assert_eq!(
+        http_as(
+            port,
+            &format!("localhost:{port}"),
+            "/api/state",
+            Some(token)
+        ),
+        200
+    );
 
     // The browser.
     let wd_port = free_port();
@@ -269,6 +292,26 @@ fn the_dashboard_in_a_real_browser() {
             let png = c.screenshot().await.unwrap();
             std::fs::write(path, png).unwrap();
         }
+        // Requests the page's own code did not make are refused: a
+        // cross-origin stop (a page served under another name, here
+        // `localhost`, sending what a form or `no-cors` fetch can send), a
+        // same-origin one as text/plain, one without the token. The journal
+        // check below shows none of them reached the session.
+        let refused = c
+            .execute_async(
+                r#"const done = arguments[arguments.length - 1];
+                   const body = JSON.stringify({ command: "stop" });
+                   const other = "http://localhost:" + location.port + "/api/command";
+                   Promise.all([
+                     fetch(other, { method: "POST", mode: "no-cors", headers: { "Content-Type": "text/plain" }, body }).then(r => r.type),
+                     fetch("/api/command", { method: "POST", headers: { "Content-Type": "text/plain", "Authorization": "Bearer " + window.HILBO_TOKEN }, body }).then(r => r.status),
+                     fetch("/api/command", { method: "POST", headers: { "Content-Type": "application/json" }, body }).then(r => r.status),
+                   ]).then(done, (e) => done(String(e)));"#,
+                vec![],
+            )
+            .await
+            .unwrap();
+        assert_eq!(refused, serde_json::json!(["opaque", 415, 401]), "{refused}");
         // Pause: the page shows it once the engine has it.
         c.find(Locator::Id("btn-pause")).await.unwrap().click().await.unwrap();
         wait_page(&c, "the pause", async |c| body_attr(c, "paused").await == "true").await;

@@ -5,7 +5,7 @@
 //! runner --SessionHooks::observe--> SessionModel (Mutex) --every 200 ms if changed--> watch<json>
 //!                                                                                      |
 //! browser <--------------------- SSE `state` events (full state) ---------------------+
-//! browser --POST /api/command--> check (token, bounds) --> channel --poll_command--> runner
+//! browser --POST /api/command--> check (host, origin, JSON, token, bounds) --> channel --poll_command--> runner
 //!                                                       --> Event::Command (journaled) --> engine
 //! ```
 //!
@@ -27,11 +27,17 @@
 //!
 //! # Access
 //!
-//! Bound to a loopback address the server needs no token. Bound to any
-//! other address it makes a random 128-bit token (printed at start, in the
-//! printed address) and checks it on every request, page, data and control
-//! alike: `Authorization: Bearer TOKEN` or `?token=TOKEN`. A request without
-//! a token gets 401, one with a wrong token 403.
+//! Every session makes a random 128-bit token. Bound to a loopback address,
+//! reading (the page, the state, the events) needs no token; bound to any
+//! other address, every request needs it (printed at start, in the printed
+//! address): `Authorization: Bearer TOKEN` or `?token=TOKEN`. A command
+//! (`POST`) always needs it, in the `Authorization` header, sent as
+//! `Content-Type: application/json` from the same origin; the page carries
+//! the token in its HTML. Every request must name the server by an address
+//! it is served under (`Host`), which defeats DNS rebinding. A request
+//! without a token gets 401, a wrong token 403, a foreign `Host` 421, a
+//! cross-origin command 403 and a command not sent as JSON 415. The rules
+//! and the names accepted for each bind address are in [`auth`].
 //!
 //! # Commands
 //!
@@ -141,7 +147,11 @@ pub(crate) struct Shared {
     dirty: AtomicBool,
     config: Mutex<Option<CheckedExperiment>>,
     commands: Mutex<mpsc::Sender<OperatorCommand>>,
-    token: Option<String>,
+    /// The session token: every command needs it; reads too when
+    /// `reads_need_token`.
+    token: String,
+    /// Bound off loopback: every request needs the token.
+    reads_need_token: bool,
     tx: tokio::sync::watch::Sender<Arc<str>>,
 }
 
@@ -175,7 +185,7 @@ impl std::fmt::Debug for Dashboard {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Dashboard")
             .field("local_addr", &self.local_addr)
-            .field("token", &self.shared.token.is_some())
+            .field("reads_need_token", &self.shared.reads_need_token)
             .finish()
     }
 }
@@ -217,7 +227,8 @@ impl Dashboard {
                 addr: local_addr,
                 source,
             })?;
-        let token = (!options.addr.ip().is_loopback()).then(auth::new_token);
+        let token = auth::new_token();
+        let reads_need_token = !options.addr.ip().is_loopback();
         let (ctx, crx) = mpsc::channel();
         let mut model = SessionModel::new();
         model.set_live(true);
@@ -229,6 +240,7 @@ impl Dashboard {
             config: Mutex::new(None),
             commands: Mutex::new(ctx),
             token,
+            reads_need_token,
             tx,
         });
         let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -265,9 +277,18 @@ impl Dashboard {
         self.fell_back_from
     }
 
-    /// The access token (`None` on loopback).
+    /// The token needed to open the page (`None` on loopback, where reading
+    /// needs none).
     pub fn token(&self) -> Option<&str> {
-        self.shared.token.as_deref()
+        self.shared
+            .reads_need_token
+            .then_some(self.shared.token.as_str())
+    }
+
+    /// The session token every command needs (`Authorization: Bearer
+    /// TOKEN`), on loopback too; the served page carries it.
+    pub fn control_token(&self) -> &str {
+        &self.shared.token
     }
 
     /// The address to open in a browser (with the token, if one is needed).

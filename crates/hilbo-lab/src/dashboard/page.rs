@@ -21,9 +21,14 @@ fn assemble(boot: &str) -> String {
         .replace("/*BOOT*/", boot)
 }
 
-/// The page served by a running session.
-pub fn live_page() -> String {
-    assemble("window.HILBO_STATIC = null;")
+/// The page served by a running session. It carries the session's control
+/// token (hex, so it needs no escaping): the same-origin policy keeps other
+/// origins from reading it (see [`super::auth`]).
+pub fn live_page(token: &str) -> String {
+    let token: String = token.chars().filter(char::is_ascii_hexdigit).collect();
+    assemble(&format!(
+        "window.HILBO_STATIC = null; window.HILBO_TOKEN = \"{token}\";"
+    ))
 }
 
 /// JSON made safe inside a `<script>` element (no `</script>`, no `<!--`).

@@ -8,7 +8,7 @@ use std::time::Duration;
 use axum::Router;
 use axum::body::Bytes;
 use axum::extract::{Request, State};
-use axum::http::{HeaderValue, StatusCode, header};
+use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
 use axum::response::{Html, IntoResponse, Response};
@@ -16,7 +16,10 @@ use axum::routing::{get, post};
 use tokio_stream::StreamExt;
 use tokio_stream::wrappers::WatchStream;
 
-use super::auth::{Access, check};
+use axum::extract::connect_info::{ConnectInfo, Connected};
+use axum::serve::IncomingStream;
+
+use super::auth::{Access, PostHeaders, Refusal, check, check_post, host_allowed};
 use super::{Shared, lock, page};
 use crate::engine::{OperatorCommand, Phase};
 
@@ -32,7 +35,22 @@ pub(crate) async fn serve(listener: tokio::net::TcpListener, shared: Arc<Shared>
         .layer(middleware::from_fn_with_state(shared.clone(), authorise))
         .with_state(shared);
     // The server ends with its runtime; an accept error is not recoverable.
-    let _ = axum::serve(listener, app).await;
+    let _ = axum::serve(
+        listener,
+        app.into_make_service_with_connect_info::<ArrivedOn>(),
+    )
+    .await;
+}
+
+/// The local address a connection arrived on (the concrete interface
+/// address, also when the server is bound to `0.0.0.0` or `::`).
+#[derive(Debug, Clone, Copy)]
+struct ArrivedOn(Option<std::net::SocketAddr>);
+
+impl Connected<IncomingStream<'_, tokio::net::TcpListener>> for ArrivedOn {
+    fn connect_info(stream: IncomingStream<'_, tokio::net::TcpListener>) -> Self {
+        Self(stream.io().local_addr().ok())
+    }
 }
 
 /// Send the state whenever the hooks changed it, at most every
@@ -52,26 +70,69 @@ fn json_response(status: StatusCode, body: serde_json::Value) -> Response {
     (status, axum::Json(body)).into_response()
 }
 
+fn header_str<'a>(headers: &'a HeaderMap, name: header::HeaderName) -> Option<&'a str> {
+    headers.get(name).and_then(|v| v.to_str().ok())
+}
+
+fn refuse(status: StatusCode, error: String) -> Response {
+    json_response(status, serde_json::json!({ "error": error }))
+}
+
+/// The checks of [`super::auth`], in its order: Host, then the read token
+/// (GET) or the same-origin, JSON and control-token checks (POST).
 async fn authorise(State(shared): State<Arc<Shared>>, req: Request, next: Next) -> Response {
-    let authorization = req
-        .headers()
-        .get(header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok());
-    match check(shared.token.as_deref(), authorization, req.uri().query()) {
+    let headers = req.headers();
+    let arrived = req
+        .extensions()
+        .get::<ConnectInfo<ArrivedOn>>()
+        .and_then(|c| c.0.0);
+    let host = header_str(headers, header::HOST).unwrap_or("");
+    let host_ok = arrived.is_some_and(|local| host_allowed(host, local));
+    if !host_ok {
+        return refuse(
+            StatusCode::MISDIRECTED_REQUEST,
+            format!(
+                "this dashboard is not served under the host `{host}`: open it by the address `hilbo run` printed"
+            ),
+        );
+    }
+    if req.method() == Method::POST {
+        let h = PostHeaders {
+            host,
+            origin: header_str(headers, header::ORIGIN),
+            sec_fetch_site: headers.get("sec-fetch-site").and_then(|v| v.to_str().ok()),
+            content_type: header_str(headers, header::CONTENT_TYPE),
+            authorization: header_str(headers, header::AUTHORIZATION),
+        };
+        return match check_post(&shared.token, &h) {
+            Ok(()) => next.run(req).await,
+            Err(Refusal::CrossOrigin(why)) => refuse(StatusCode::FORBIDDEN, why),
+            Err(Refusal::NotJson(why)) => refuse(StatusCode::UNSUPPORTED_MEDIA_TYPE, why),
+            Err(Refusal::MissingToken) => refuse(
+                StatusCode::UNAUTHORIZED,
+                "a command needs the session token in `Authorization: Bearer TOKEN` (the dashboard page sends it)".into(),
+            ),
+            Err(Refusal::WrongToken) => refuse(StatusCode::FORBIDDEN, "wrong token".into()),
+        };
+    }
+    let expected = shared.reads_need_token.then_some(shared.token.as_str());
+    match check(
+        expected,
+        header_str(headers, header::AUTHORIZATION),
+        req.uri().query(),
+    ) {
         Access::Granted => next.run(req).await,
-        Access::Missing => json_response(
+        Access::Missing => refuse(
             StatusCode::UNAUTHORIZED,
-            serde_json::json!({"error": "this dashboard needs its token: open the address printed by `hilbo run` (…/?token=…)"}),
+            "this dashboard needs its token: open the address printed by `hilbo run` (…/?token=…)"
+                .into(),
         ),
-        Access::Wrong => json_response(
-            StatusCode::FORBIDDEN,
-            serde_json::json!({"error": "wrong token"}),
-        ),
+        Access::Wrong => refuse(StatusCode::FORBIDDEN, "wrong token".into()),
     }
 }
 
-async fn index() -> Response {
-    let mut r = Html(page::live_page()).into_response();
+async fn index(State(shared): State<Arc<Shared>>) -> Response {
+    let mut r = Html(page::live_page(&shared.token)).into_response();
     r.headers_mut()
         .insert(header::CACHE_CONTROL, HeaderValue::from_static("no-store"));
     r

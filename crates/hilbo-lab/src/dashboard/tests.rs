@@ -224,7 +224,7 @@ fn the_static_page_inlines_the_state_safely() {
         message: "</script><script>alert(1)</script> /*BOOT*/ & /*SCRIPT*/".into(),
     });
     let page = page::static_page(&state);
-    let live = page::live_page();
+    let live = page::live_page("00ff");
     // Only the page's own script elements close.
     assert_eq!(
         page.matches("</script>").count(),
@@ -234,6 +234,8 @@ fn the_static_page_inlines_the_state_safely() {
     assert!(page.contains("/*BOOT*/ \\u0026 /*SCRIPT*/"));
     assert!(page.contains("uPlot"));
     assert!(live.contains("window.HILBO_STATIC = null;"));
+    assert!(live.contains("window.HILBO_TOKEN = \"00ff\";"));
+    assert!(!page.contains("HILBO_TOKEN ="), "a report carries no token");
 }
 
 fn http(addr: SocketAddr, request: &str) -> (u16, String) {
@@ -257,7 +259,10 @@ fn get(addr: SocketAddr, path: &str, auth: Option<&str>) -> (u16, String) {
         .unwrap_or_default();
     http(
         addr,
-        &format!("GET {path} HTTP/1.1\r\nHost: x\r\n{auth}Connection: close\r\n\r\n"),
+        &format!(
+            "GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{}\r\n{auth}Connection: close\r\n\r\n",
+            addr.port()
+        ),
     )
 }
 
@@ -268,7 +273,8 @@ fn post(addr: SocketAddr, body: &str, auth: Option<&str>) -> (u16, String) {
     http(
         addr,
         &format!(
-            "POST /api/command HTTP/1.1\r\nHost: x\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+            "POST /api/command HTTP/1.1\r\nHost: 127.0.0.1:{}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+            addr.port(),
             body.len()
         ),
     )
@@ -320,13 +326,20 @@ fn loopback_needs_no_token_and_commands_are_vetted() {
     .unwrap();
     assert!(d.token().is_none());
     let addr = d.local_addr();
-    assert_eq!(get(addr, "/", None).0, 200);
-    let (status, body) = post(addr, "{\"command\":\"dance\"}", None);
+    let (status, page) = get(addr, "/", None);
+    assert_eq!(status, 200);
+    let t = d.control_token().to_string();
+    assert!(page.contains(&format!("window.HILBO_TOKEN = \"{t}\";")));
+    // Commands need the token on loopback too.
+    assert_eq!(post(addr, r#"{"command":"pause"}"#, None).0, 401);
+    assert_eq!(post(addr, r#"{"command":"pause"}"#, Some("beef")).0, 403);
+    let token = Some(t.as_str());
+    let (status, body) = post(addr, "{\"command\":\"dance\"}", token);
     assert_eq!(status, 400);
     assert!(body.contains("not a command"), "{body}");
     // Before the first event the bounds are unknown: an override waits.
     let x = r#"{"command":"override","setting":[150,10,25,45,0.5,0.5]}"#;
-    assert_eq!(post(addr, x, None).0, 503);
+    assert_eq!(post(addr, x, token).0, 503);
     // Feed the start of a session through the hooks.
     let mut engine = Engine::new(small().check().unwrap()).unwrap();
     let start = Event::Start { time_s: 0.0 };
@@ -336,7 +349,7 @@ fn loopback_needs_no_token_and_commands_are_vetted() {
     let (status, body) = post(
         addr,
         r#"{"command":"override","setting":[150,10,25,45,0.5,7]}"#,
-        None,
+        token,
     );
     assert_eq!(status, 400);
     assert!(body.contains("override refused"), "{body}");
@@ -348,10 +361,10 @@ fn loopback_needs_no_token_and_commands_are_vetted() {
     );
     let good = engine.snapshot().current.unwrap().setting.unwrap();
     let body = serde_json::json!({"command": "override", "setting": good}).to_string();
-    assert_eq!(post(addr, &body, None).0, 202);
+    assert_eq!(post(addr, &body, token).0, 202);
     // After the end, commands are refused.
     d.finish();
-    assert_eq!(post(addr, r#"{"command":"skip"}"#, None).0, 409);
+    assert_eq!(post(addr, r#"{"command":"skip"}"#, token).0, 409);
 }
 
 #[test]
