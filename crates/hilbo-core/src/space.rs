@@ -77,8 +77,10 @@ pub enum SpaceError {
     },
 }
 
-/// One bounded parameter.
+/// One bounded parameter (serde: the fields `name`, `lower`, `upper` and
+/// an optional `unit`; any other field is an error).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Parameter {
     name: String,
     lower: f64,
@@ -153,8 +155,10 @@ impl Parameter {
     }
 }
 
-/// The serialised form of a space: `[[parameter]]` tables in TOML.
+/// The serialised form of a space: `[[parameter]]` tables in TOML (any
+/// other top-level field is an error).
 #[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct SpaceSpec {
     parameter: Vec<Parameter>,
 }
@@ -404,6 +408,24 @@ mod tests {
             err.contains("lower (2) must be less than upper (1)"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn unknown_fields_are_errors_naming_the_field() {
+        let param = "[[parameter]]\nname = \"a\"\nlower = 0.0\nupper = 1.0\n";
+        for (text, field) in [
+            (format!("{param}step = 5\n"), "step"),
+            (format!("{param}units = \"N\"\n"), "units"),
+            (format!("dims = 2\n{param}"), "dims"),
+            (
+                "[[parameter]]\nname = \"a\"\nlowr = 0.0\nupper = 1.0\n".to_string(),
+                "lowr",
+            ),
+        ] {
+            let err = toml::from_str::<Space>(&text).unwrap_err().to_string();
+            assert!(err.contains(field), "{field}: {err}");
+        }
+        assert!(toml::from_str::<Space>(&format!("{param}unit = \"N\"\n")).is_ok());
     }
 
     proptest! {

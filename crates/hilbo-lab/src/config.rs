@@ -6,8 +6,30 @@
 //! optimisation, the Gittins rule with `T = 0.35`). [`ExperimentConfig::check`]
 //! validates it once into a [`CheckedExperiment`] (the `ParamGuard` pattern):
 //! only the checked type builds an engine, and every error names the field,
-//! the value and the allowed range. Unknown fields are refused, so a typo is
-//! an error rather than a silently ignored setting.
+//! the value and the allowed range. Unknown fields are refused everywhere,
+//! including inside `[[parameter]]` tables, so a typo is an error rather than
+//! a silently ignored setting. [`ExperimentConfig::from_file`] names the file
+//! in its errors ([`ConfigError::File`]).
+//!
+//! # The device-feasible space
+//!
+//! The parameter bounds and the device limits (`max_peak_force_n`, and the
+//! timing order `onset + g <= peak`, `peak + g <= offset` with `g = 1` % of
+//! the gait cycle) are intersected once here, in the [`SafetyGuard`]: the
+//! optimiser searches the box with the force cap as its upper force bound
+//! ([`CheckedExperiment::search_space`]) and every proposal is projected onto
+//! the timing order ([`CheckedExperiment::feasible`]); the exploration design
+//! is drawn from the feasible set (below); explicit settings (exploration
+//! list, baseline, validation conditions) are checked against it. A space and
+//! limits that leave no setting are refused naming both fields, so the guard
+//! never has to refuse a setting the session planned.
+//!
+//! The exploration design of `exploration = n` is the first `n` points of a
+//! scrambled Sobol sequence (seeded by `seed`) over the search box that lie
+//! in the feasible set, scanning at most `64 n` points; if fewer qualify
+//! (a feasible set under about 1/64 of the box), the rest are the
+//! projections of the first rejected points. When the whole box is feasible
+//! (the default space) this is exactly the first `n` Sobol points.
 //!
 //! The documented example is `examples/experiment.toml` at the repository
 //! root.
@@ -23,9 +45,13 @@ use hilbo_core::estimate::{EnergyEquation, EnergyPreset, MetabolicUkfConfig};
 use hilbo_core::space::{Parameter, Space};
 use hilbo_core::stopping::{
     CheckedRuleConfig, FixedConfig, GittinsConfig, OffsetConfig, RuleConfig, RuleKind,
+    StoppingError,
 };
 
-use crate::device::{DEFAULT_MAX_PEAK_FORCE_N, SafetyGuard, default_space};
+use crate::device::{DEFAULT_MAX_PEAK_FORCE_N, GuardError, SafetyGuard, default_space};
+
+/// The largest `mcmc_samples` (hyperparameter samples of the MCMC chain).
+pub const MAX_MCMC_SAMPLES: usize = 256;
 
 /// Why an experiment configuration was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -41,9 +67,72 @@ pub enum ConfigError {
         /// The allowed range.
         allowed: String,
     },
+    /// A setting (exploration point, baseline, validation condition) the
+    /// device would refuse.
+    #[error("{field} = {value} is refused: {reason}")]
+    Setting {
+        /// The field (TOML path).
+        field: String,
+        /// The setting given.
+        value: String,
+        /// Which limit it breaks.
+        reason: String,
+    },
     /// The TOML did not parse.
     #[error("experiment config: {0}")]
     Parse(String),
+    /// A config file could not be read, parsed or checked.
+    #[error("experiment config {path}: {error}")]
+    File {
+        /// The file.
+        path: String,
+        /// What is wrong in it.
+        error: Box<ConfigError>,
+    },
+}
+
+impl ConfigError {
+    /// The same error, naming the file it came from.
+    pub fn in_file(self, path: &std::path::Path) -> Self {
+        match self {
+            ConfigError::File { .. } => self,
+            other => ConfigError::File {
+                path: path.display().to_string(),
+                error: Box::new(other),
+            },
+        }
+    }
+}
+
+/// A setting as it is written in TOML: `[200, 5, 25, 45, 0.5, 0.5]`.
+fn fmt_setting(x: &[f64]) -> String {
+    let parts: Vec<String> = x.iter().map(|v| v.to_string()).collect();
+    format!("[{}]", parts.join(", "))
+}
+
+/// Which config field a stopping-rule error is about.
+fn stopping_field(e: &StoppingError) -> &'static str {
+    match e {
+        StoppingError::MaxMeasurements { .. } => "max_breaths",
+        StoppingError::MinMeasurements { .. } => "min_breaths",
+        StoppingError::Offset { .. }
+        | StoppingError::SuccessThreshold(_)
+        | StoppingError::IndexThreshold { .. }
+        | StoppingError::IndexThresholdTooHigh { .. } => "stopping.threshold",
+        _ => "stopping",
+    }
+}
+
+/// Which config fields a guard error (building the limits) is about.
+fn guard_field(e: &GuardError) -> &'static str {
+    match e {
+        GuardError::BadMaximum { .. } => "max_peak_force_n",
+        GuardError::NoForceRange { .. } => "max_peak_force_n / parameter peak_force.lower",
+        GuardError::NoOrderedTiming { .. } => {
+            "parameter onset_timing / peak_timing / offset_timing"
+        }
+        _ => "parameter",
+    }
 }
 
 fn bad(field: impl Into<String>, value: impl ToString, allowed: impl Into<String>) -> ConfigError {
@@ -77,7 +166,8 @@ pub struct StoppingSpec {
     /// Replace the thresholds by per-step ones from the exploration traces
     /// (Algorithm 2) after the exploration phase.
     pub adaptive: bool,
-    /// Window `W` of the adaptive thresholds, `0..=N` (default 5).
+    /// Window `W` of the adaptive thresholds, `0..=N` (default 5; checked
+    /// only with `adaptive = true`).
     pub adaptive_window: usize,
 }
 
@@ -274,7 +364,18 @@ impl ExperimentConfig {
     /// [`ConfigError::Parse`] with the parser's message (it names the line
     /// and an unknown field).
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
-        toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))
+        toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string().trim_end().to_string()))
+    }
+
+    /// Read and parse a TOML file.
+    ///
+    /// # Errors
+    /// [`ConfigError::File`] naming the file, around the read error or the
+    /// [`ConfigError::Parse`] of [`ExperimentConfig::from_toml`].
+    pub fn from_file(path: &std::path::Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ConfigError::Parse(format!("cannot read the file: {e}")).in_file(path))?;
+        Self::from_toml(&text).map_err(|e| e.in_file(path))
     }
 
     /// Validate.
@@ -288,23 +389,31 @@ impl ExperimentConfig {
             Some(p) => Space::new(p.clone()).map_err(|e| bad("parameter", e, "a valid space"))?,
         };
         let guard = SafetyGuard::new(space.clone(), self.max_peak_force_n).map_err(|e| {
-            bad(
-                "max_peak_force_n / parameter",
-                self.max_peak_force_n,
-                e.to_string(),
-            )
+            let value = match &e {
+                GuardError::BadMaximum { .. } | GuardError::NoForceRange { .. } => {
+                    self.max_peak_force_n.to_string()
+                }
+                _ => "the [[parameter]] bounds".to_string(),
+            };
+            ConfigError::Setting {
+                field: guard_field(&e).to_string(),
+                value,
+                reason: e.to_string(),
+            }
         })?;
-        let dim = space.dim();
         let check_setting = |field: &str, x: &[f64]| -> Result<(), ConfigError> {
-            space
-                .check(x)
-                .map_err(|e| bad(field, format!("{x:?}"), e.to_string()))?;
+            let refused = |reason: String| ConfigError::Setting {
+                field: field.to_string(),
+                value: fmt_setting(x),
+                reason,
+            };
+            space.check(x).map_err(|e| refused(e.to_string()))?;
             guard
                 .check(&crate::device::DeviceCommand::Assist(
                     crate::device::ProfileParams::from_slice(x)
-                        .map_err(|e| bad(field, format!("{x:?}"), e.to_string()))?,
+                        .map_err(|e| refused(e.to_string()))?,
                 ))
-                .map_err(|e| bad(field, format!("{x:?}"), e.to_string()))?;
+                .map_err(|e| refused(e.to_string()))?;
             Ok(())
         };
         let exploration = match &self.exploration {
@@ -312,10 +421,7 @@ impl ExperimentConfig {
                 if !(1..=64).contains(n) {
                     return Err(bad("exploration", n, "a count in 1..=64 or a list"));
                 }
-                sobol(*n, dim, self.seed as u32)
-                    .iter()
-                    .map(|u| space.from_unit(u))
-                    .collect::<Result<Vec<_>, _>>()
+                feasible_design(&guard, *n, self.seed as u32)
                     .map_err(|e| bad("exploration", n, e.to_string()))?
             }
             ExplorationSpec::List(list) => {
@@ -359,10 +465,24 @@ impl ExperimentConfig {
                 RuleConfig::Gittins(c)
             }
         };
-        let rule = rule_config
-            .check()
-            .map_err(|e| bad("stopping", format!("{:?}", self.stopping), e.to_string()))?;
-        if self.stopping.adaptive_window > n {
+        let rule = rule_config.check().map_err(|e| {
+            let field = stopping_field(&e);
+            let value = match field {
+                "max_breaths" => n.to_string(),
+                "min_breaths" => m.to_string(),
+                "stopping.threshold" => self
+                    .stopping
+                    .threshold
+                    .map_or_else(|| "(default)".to_string(), |t| t.to_string()),
+                _ => format!("rule {}", self.stopping.rule.name()),
+            };
+            ConfigError::Setting {
+                field: field.to_string(),
+                value,
+                reason: e.to_string(),
+            }
+        })?;
+        if self.stopping.adaptive && self.stopping.adaptive_window > n {
             return Err(bad(
                 "stopping.adaptive_window",
                 self.stopping.adaptive_window,
@@ -385,16 +505,26 @@ impl ExperimentConfig {
             tau_s: e.tau_s,
             ..MetabolicUkfConfig::default()
         };
-        hilbo_core::estimate::MetabolicUkf::new(ukf)
-            .map_err(|err| bad("estimator", format!("{e:?}"), err.to_string()))?;
+        hilbo_core::estimate::MetabolicUkf::new(ukf).map_err(|err| ConfigError::Setting {
+            field: "estimator".to_string(),
+            value: format!(
+                "measurement_cv {}, drift_cv_per_min {}, tau_s {}",
+                e.measurement_cv, e.drift_cv_per_min, e.tau_s
+            ),
+            reason: err.to_string(),
+        })?;
         if !(self.budget_min.is_finite() && self.budget_min > 0.0 && self.budget_min <= 600.0) {
             return Err(bad("budget_min", self.budget_min, "in (0, 600]"));
         }
         in_range("break_min", self.break_min, 0.0, 60.0)?;
         in_range("silence_s", self.silence_s, 5.0, 600.0)?;
         in_range("mcmc_compute_s", self.mcmc_compute_s, 0.0, 600.0)?;
-        if !(1..=256).contains(&self.mcmc_samples) {
-            return Err(bad("mcmc_samples", self.mcmc_samples, "in 1..=256"));
+        if !(1..=MAX_MCMC_SAMPLES).contains(&self.mcmc_samples) {
+            return Err(bad(
+                "mcmc_samples",
+                self.mcmc_samples,
+                format!("in 1..={MAX_MCMC_SAMPLES}"),
+            ));
         }
         if self.mcmc_burn_in > 2000 {
             return Err(bad("mcmc_burn_in", self.mcmc_burn_in, "in 0..=2000"));
@@ -426,7 +556,7 @@ impl ExperimentConfig {
                     ConditionSpec::Named(s) => {
                         return Err(bad(
                             format!("validation.conditions[{i}]"),
-                            s,
+                            format!("{s:?}"),
                             "\"best\", \"zero\" or a setting",
                         ));
                     }
@@ -450,18 +580,75 @@ impl ExperimentConfig {
     }
 }
 
+/// `n` exploration points in the feasible set of `guard` (see the module
+/// documentation): Sobol points of the search box that the guard accepts,
+/// then projections of rejected ones.
+fn feasible_design(
+    guard: &SafetyGuard,
+    n: usize,
+    seed: u32,
+) -> Result<Vec<Vec<f64>>, hilbo_core::space::SpaceError> {
+    let space = guard.search_space();
+    let dim = space.dim();
+    let first = sobol(n, dim, seed)
+        .iter()
+        .map(|u| space.from_unit(u))
+        .collect::<Result<Vec<_>, _>>()?;
+    if first.iter().all(|x| guard.accepts(x)) {
+        return Ok(first);
+    }
+    let mut kept = Vec::with_capacity(n);
+    let mut rejected = Vec::new();
+    for u in sobol(64 * n, dim, seed) {
+        let x = space.from_unit(&u)?;
+        if guard.accepts(&x) {
+            kept.push(x);
+            if kept.len() == n {
+                return Ok(kept);
+            }
+        } else if rejected.len() < n {
+            rejected.push(x);
+        }
+    }
+    for x in rejected {
+        if kept.len() == n {
+            break;
+        }
+        if let Ok(p) = guard.project(&x) {
+            kept.push(p);
+        }
+    }
+    Ok(kept)
+}
+
 impl CheckedExperiment {
     /// The configuration this was checked from (what the journal stores).
     pub fn raw(&self) -> &ExperimentConfig {
         &self.raw
     }
-    /// The parameter space.
+    /// The configured parameter space (the `[[parameter]]` bounds).
     pub fn space(&self) -> &Space {
         &self.space
+    }
+    /// The space the optimiser searches: the configured bounds with the peak
+    /// force capped at `max_peak_force_n` (the guard's
+    /// [`SafetyGuard::search_space`]).
+    pub fn search_space(&self) -> &Space {
+        self.guard.search_space()
     }
     /// The device safety guard (bounds and maximum force).
     pub fn guard(&self) -> &SafetyGuard {
         &self.guard
+    }
+    /// A proposed point of [`CheckedExperiment::search_space`] as the setting
+    /// to measure: its projection onto the set the device accepts (the
+    /// identity on accepted settings; `None` for a point of the wrong length
+    /// or with a non-finite value). Every returned setting passes the guard.
+    pub fn feasible(&self, x: &[f64]) -> Option<Vec<f64>> {
+        self.guard
+            .project(x)
+            .ok()
+            .filter(|p| self.space.check(p).is_ok() && self.guard.accepts(p))
     }
     /// The exploration settings, in order.
     pub fn exploration(&self) -> &[Vec<f64>] {
@@ -482,6 +669,14 @@ impl CheckedExperiment {
     /// The validation conditions (empty: no validation phase).
     pub fn validation(&self) -> &[Condition] {
         &self.validation
+    }
+
+    /// The same experiment with another guard (to test what happens when
+    /// the guard refuses a setting the checked config planned).
+    #[cfg(test)]
+    pub(crate) fn with_guard(mut self, guard: SafetyGuard) -> Self {
+        self.guard = guard;
+        self
     }
 }
 
@@ -540,7 +735,227 @@ mod tests {
     }
 
     #[test]
+    fn the_search_space_is_capped_and_the_design_feasible() {
+        let c = ExperimentConfig {
+            max_peak_force_n: 150.0,
+            ..ExperimentConfig::default()
+        }
+        .check()
+        .unwrap();
+        assert_eq!(c.space().parameters()[0].upper(), 300.0);
+        assert_eq!(c.search_space().parameters()[0].upper(), 150.0);
+        assert_eq!(c.exploration().len(), 8);
+        for x in c.exploration() {
+            assert!(x[0] <= 150.0 && c.guard().accepts(x), "{x:?}");
+        }
+        // The default space is feasible everywhere: the design is the plain
+        // Sobol design of the box, as before the force cap was a bound.
+        let d = ExperimentConfig::default().check().unwrap();
+        let plain: Vec<Vec<f64>> = sobol(8, 6, 1)
+            .iter()
+            .map(|u| d.space().from_unit(u).unwrap())
+            .collect();
+        assert_eq!(d.exploration(), plain.as_slice());
+        // Overlapping timing bounds: every design point is ordered.
+        let o = ExperimentConfig {
+            parameter: Some(overlapping()),
+            exploration: ExplorationSpec::Count(17),
+            ..ExperimentConfig::default()
+        }
+        .check()
+        .unwrap();
+        assert_eq!(o.exploration().len(), 17);
+        for x in o.exploration() {
+            assert!(o.guard().accepts(x), "{x:?}");
+        }
+    }
+
+    fn overlapping() -> Vec<Parameter> {
+        crate::device::profile::PARAMETER_NAMES
+            .iter()
+            .zip([
+                (80.0, 300.0),
+                (0.0, 40.0),
+                (10.0, 50.0),
+                (20.0, 60.0),
+                (0.1, 0.9),
+                (0.1, 0.9),
+            ])
+            .map(|(n, (lo, hi))| Parameter::new(*n, lo, hi).unwrap())
+            .collect()
+    }
+
+    #[test]
+    fn empty_feasible_sets_and_unordered_bounds_name_the_right_fields() {
+        let c = ExperimentConfig {
+            max_peak_force_n: 80.0,
+            ..ExperimentConfig::default()
+        };
+        let msg = c.check().unwrap_err().to_string();
+        assert!(
+            msg.contains("max_peak_force_n") && msg.contains("peak_force.lower"),
+            "{msg}"
+        );
+        let mut p = overlapping();
+        p[1] = Parameter::new("onset_timing", 50.0, 60.0).unwrap();
+        p[2] = Parameter::new("peak_timing", 10.0, 40.0).unwrap();
+        let msg = ExperimentConfig {
+            parameter: Some(p),
+            ..ExperimentConfig::default()
+        }
+        .check()
+        .unwrap_err()
+        .to_string();
+        assert!(
+            msg.contains("onset_timing")
+                && msg.contains("peak_timing")
+                && msg.contains("offset_timing"),
+            "{msg}"
+        );
+        assert!(!msg.contains("max_peak_force_n"), "{msg}");
+        // Unordered centres but an ordered setting exists: accepted, and zero
+        // assistance is ordered.
+        let mut p = overlapping();
+        p[1] = Parameter::new("onset_timing", 0.0, 90.0).unwrap();
+        p[2] = Parameter::new("peak_timing", 10.0, 40.0).unwrap();
+        let c = ExperimentConfig {
+            parameter: Some(p),
+            ..ExperimentConfig::default()
+        }
+        .check()
+        .unwrap();
+        let z = c.guard().zero_assistance().values();
+        assert!(z[1] < z[2] && z[2] < z[3], "{z:?}");
+    }
+
+    #[test]
+    fn no_debug_output_and_the_window_only_with_adaptive() {
+        let c = ExperimentConfig {
+            max_breaths: 2,
+            min_breaths: 2,
+            ..ExperimentConfig::default()
+        };
+        assert!(c.check().is_ok());
+        let c = ExperimentConfig {
+            max_breaths: 2,
+            min_breaths: 2,
+            stopping: StoppingSpec {
+                adaptive: true,
+                ..StoppingSpec::default()
+            },
+            ..ExperimentConfig::default()
+        };
+        let msg = c.check().unwrap_err().to_string();
+        assert!(msg.contains("stopping.adaptive_window"), "{msg}");
+        let c = ExperimentConfig {
+            stopping: StoppingSpec {
+                threshold: Some(1.5),
+                ..StoppingSpec::default()
+            },
+            ..ExperimentConfig::default()
+        };
+        let msg = c.check().unwrap_err().to_string();
+        assert!(msg.starts_with("stopping.threshold = 1.5"), "{msg}");
+        assert!(!msg.contains("StoppingSpec") && !msg.contains('{'), "{msg}");
+        let c = ExperimentConfig {
+            exploration: ExplorationSpec::List(vec![vec![200.0, 5.0, 25.0, 45.0, 0.5, 0.5]]),
+            max_peak_force_n: 150.0,
+            ..ExperimentConfig::default()
+        };
+        let msg = c.check().unwrap_err().to_string();
+        assert!(
+            msg.contains("exploration[0] = [200, 5, 25, 45, 0.5, 0.5]") && msg.contains("150"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn a_setting_the_guard_refuses_is_an_alarm_and_not_a_measurement() {
+        use crate::engine::{Action, AlarmKind, Engine, Event};
+        let x = vec![200.0, 5.0, 25.0, 45.0, 0.5, 0.5];
+        let c = ExperimentConfig {
+            exploration: ExplorationSpec::List(vec![x.clone()]),
+            max_breaths: 3,
+            min_breaths: 2,
+            ..ExperimentConfig::default()
+        }
+        .check()
+        .unwrap();
+        // The device's limits tightened after the plan was checked.
+        let tighter = SafetyGuard::new(default_space(), 150.0).unwrap();
+        let mut engine = Engine::new(c.with_guard(tighter)).unwrap();
+        let mut out = engine.handle(&Event::Start { time_s: 0.0 });
+        for i in 1..=3 {
+            out.extend(engine.handle(&Event::Breath {
+                time_s: 2.5 * f64::from(i),
+                vo2_ml_min: 1000.0,
+                vco2_ml_min: 850.0,
+            }));
+        }
+        assert!(
+            out.iter()
+                .any(|a| matches!(a, Action::Alarm(r) if r.kind == AlarmKind::SettingRefused)),
+            "{out:?}"
+        );
+        assert!(!out.iter().any(|a| matches!(
+            a,
+            Action::SetDevice {
+                command: crate::device::DeviceCommand::Assist(_)
+            }
+        )));
+        let started = out
+            .iter()
+            .find_map(|a| match a {
+                Action::EvaluationStarted { setting, .. } => Some(setting.clone()),
+                _ => None,
+            })
+            .unwrap();
+        assert_eq!(started, None, "recorded as zero assistance, not at {x:?}");
+        let finished = out
+            .iter()
+            .find_map(|a| match a {
+                Action::EvaluationFinished(r) => Some(r.clone()),
+                _ => None,
+            })
+            .unwrap();
+        assert!(
+            finished.setting.is_empty() && !finished.told,
+            "{finished:?}"
+        );
+    }
+
+    #[test]
+    fn errors_name_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("exp.toml");
+        std::fs::write(
+            &p,
+            "[[parameter]]\nname = \"peak_force\"\nlowr = 5.0\nupper = 9.0\n",
+        )
+        .unwrap();
+        let msg = ExperimentConfig::from_file(&p).unwrap_err().to_string();
+        assert!(msg.contains("exp.toml") && msg.contains("lowr"), "{msg}");
+        let msg = ExperimentConfig::from_file(&dir.path().join("none.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("none.toml"), "{msg}");
+    }
+
+    #[test]
     fn unknown_fields_are_refused() {
+        for (text, field) in [
+            (
+                "[[parameter]]\nname = \"a\"\nlower = 0.0\nupper = 1.0\nunits = \"N\"\n",
+                "units",
+            ),
+            (
+                "[[parameter]]\nname = \"a\"\nlowr = 5.0\nlower = 0.0\nupper = 1.0\n",
+                "lowr",
+            ),
+        ] {
+            let e = ExperimentConfig::from_toml(text).unwrap_err();
+            assert!(e.to_string().contains(field), "{e}");
+        }
         let e = ExperimentConfig::from_toml("budget_mins = 3").unwrap_err();
         assert!(e.to_string().contains("budget_mins"), "{e}");
         let c = ExperimentConfig::from_toml(

@@ -10,10 +10,12 @@
 //! | `curvature2` | fraction of F | 0.1 | 0.9 | likewise for the fall |
 //!
 //! The timing ranges do not overlap and leave gaps of at least 3 % of the
-//! gait cycle, so every point of the box is a valid profile (`onset < peak <
-//! offset` always holds): the optimiser never proposes a setting the guard must
-//! refuse for its shape. The maximum peak force, [`DEFAULT_MAX_PEAK_FORCE_N`],
-//! equals the upper bound; a lower, person-specific cap can be configured.
+//! gait cycle, so every point of the box is a valid profile (`onset + g <=
+//! peak` and `peak + g <= offset` with the guard's gap `g` of 1 % always hold)
+//! and the projection onto the timing order is the identity. The maximum peak
+//! force, [`DEFAULT_MAX_PEAK_FORCE_N`], equals the upper bound; a lower,
+//! person-specific cap can be configured, and then becomes the optimiser's
+//! upper force bound (see [`super::guard`]).
 //!
 //! The ranges bracket the hip-extension timings used with this family of soft
 //! exosuits (Ding et al. 2016, 2018) and the forces of the thesis's trials.
@@ -68,8 +70,9 @@ mod tests {
         let p = s.parameters();
         assert_eq!(p[0].name(), "peak_force");
         assert_eq!(p[0].unit(), Some("N"));
-        // The whole box satisfies onset < peak < offset.
-        assert!(p[1].upper() < p[2].lower() && p[2].upper() < p[3].lower());
+        // The whole box satisfies the timing order with the guard's gap.
+        let g = super::super::guard::MIN_TIMING_GAP;
+        assert!(p[1].upper() + g <= p[2].lower() && p[2].upper() + g <= p[3].lower());
         assert!(p[0].upper() <= DEFAULT_MAX_PEAK_FORCE_N);
         // Table 4.2's forces lie inside.
         for f in [174.0, 223.0, 230.0, 247.0] {

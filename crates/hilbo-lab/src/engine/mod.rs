@@ -52,6 +52,13 @@
 //!   (otherwise an alarm, and the proposal stands).
 //!
 //! Every setting in a [`Action::SetDevice`] has passed the safety guard.
+//! Proposals come from the device-feasible set (the optimiser searches
+//! [`CheckedExperiment::search_space`] and each proposal is projected by
+//! [`CheckedExperiment::feasible`]), so the guard is not expected to refuse a
+//! planned setting. If it ever does, that is an alarm
+//! ([`AlarmKind::SettingRefused`]), the device gets zero assistance, and the
+//! evaluation is recorded as what the device received: no setting (zero
+//! assistance), never told to the optimiser.
 //!
 //! # References
 //! - C. Liu (2018), thesis, 1.4, Chapters 2-4, Algorithm 2.
@@ -242,6 +249,9 @@ pub enum AlarmKind {
     ProposalFailed,
     /// The estimator or the stopping rule failed on a breath.
     EstimatorFailed,
+    /// The safety guard refused a planned setting; zero assistance was
+    /// sent and the evaluation is recorded without that setting.
+    SettingRefused,
 }
 
 impl AlarmKind {
@@ -254,6 +264,7 @@ impl AlarmKind {
             AlarmKind::OverrideRefused => "override_refused",
             AlarmKind::ProposalFailed => "proposal_failed",
             AlarmKind::EstimatorFailed => "estimator_failed",
+            AlarmKind::SettingRefused => "setting_refused",
         }
     }
 }
@@ -861,7 +872,7 @@ impl Engine {
             seed: config.raw().seed as u32,
             ..OptimizerParams::default()
         };
-        let optimizer = Optimizer::new(config.space().clone(), params.check()?);
+        let optimizer = Optimizer::new(config.search_space().clone(), params.check()?);
         Ok(Self {
             config,
             cache,
@@ -1030,10 +1041,24 @@ impl Engine {
         proposer: Proposer,
         out: &mut Vec<Action>,
     ) {
+        let mut setting = setting;
         let command = match &setting {
             Some(x) => match ProfileParams::from_slice(x) {
                 Ok(p) if guard_ok(&self.config, x) => DeviceCommand::Assist(p),
-                _ => DeviceCommand::ZeroAssistance,
+                _ => {
+                    let why = crate::engine::view::check_setting(&self.config, x)
+                        .err()
+                        .unwrap_or_default();
+                    self.alarm(
+                        AlarmKind::SettingRefused,
+                        format!(
+                            "the safety guard refused the planned setting {x:?} ({why}): zero assistance, the evaluation is recorded without it"
+                        ),
+                        out,
+                    );
+                    setting = None;
+                    DeviceCommand::ZeroAssistance
+                }
             },
             None => DeviceCommand::ZeroAssistance,
         };
@@ -1202,7 +1227,10 @@ impl Engine {
     fn choose_next(&mut self, out: &mut Vec<Action>) {
         let n_obs = self.optimizer.observations().len();
         if let Some(job) = self.pending_job.take() {
-            if let Some(p) = self.background.take() {
+            if let Some(mut p) = self.background.take() {
+                if let Some(x) = self.config.feasible(&p.x) {
+                    p.x = x;
+                }
                 if guard_ok(&self.config, &p.x) {
                     let age = n_obs.saturating_sub(p.observations);
                     out.push(Action::ProposalMade {
@@ -1222,7 +1250,13 @@ impl Engine {
                 out.push(Action::CancelBackgroundProposal { job });
             }
         }
-        match self.optimizer.ask() {
+        let asked = self.optimizer.ask().map(|mut p| {
+            if let Some(x) = self.config.feasible(&p.x) {
+                p.x = x;
+            }
+            p
+        });
+        match asked {
             Ok(p) if guard_ok(&self.config, &p.x) => {
                 out.push(Action::ProposalMade {
                     source: Proposer::Map,
