@@ -311,11 +311,18 @@ pub fn read_points(
     Ok(points)
 }
 
+/// The lengthscales accepted from a hyperparameter file, in the inputs'
+/// units: below `1e-100` the scaled distance `r^2 = d^2 / l^2` of inputs a
+/// unit apart overflows towards infinity and the kernel's value becomes
+/// `inf * 0`.
+pub const LENGTHSCALE_RANGE: (f64, f64) = (1e-100, 1e100);
+
 /// Read a hyperparameter JSON file for inputs of dimension `dim`.
 ///
 /// # Errors
-/// When the file cannot be read, is not valid [`Hyperparameters`] JSON, or
-/// has other than `dim` lengthscales.
+/// When the file cannot be read, is not valid [`Hyperparameters`] JSON, has
+/// other than `dim` lengthscales, or a lengthscale outside
+/// [`LENGTHSCALE_RANGE`] (the message names `lengthscales[k]` and the range).
 pub fn read_hyperparameters(path: &Path, dim: usize) -> anyhow::Result<Hyperparameters> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
@@ -328,5 +335,227 @@ pub fn read_hyperparameters(path: &Path, dim: usize) -> anyhow::Result<Hyperpara
             h.dim()
         );
     }
+    for (k, &l) in h.lengthscales().iter().enumerate() {
+        if !(LENGTHSCALE_RANGE.0..=LENGTHSCALE_RANGE.1).contains(&l) {
+            bail!(
+                "{}: lengthscales[{k}] = {l} is outside [{:e}, {:e}] (the range in which the kernel is computed without overflow)",
+                path.display(),
+                LENGTHSCALE_RANGE.0,
+                LENGTHSCALE_RANGE.1
+            );
+        }
+    }
     Ok(h)
+}
+
+#[cfg(test)]
+mod tests {
+    //! Bounded fuzzing of the readers (a few seconds under `cargo test`),
+    //! and the committed corpus `tests/corpus/{space,history}/` replayed
+    //! in-process: no panic, no input slower than [`SLOW`], every error
+    //! names the file.
+
+    use super::*;
+    use proptest::prelude::*;
+    use std::time::{Duration, Instant};
+
+    const SLOW: Duration = Duration::from_secs(2);
+
+    fn space2() -> Space {
+        toml::from_str(
+            "[[parameter]]\nname = \"a\"\nlower = 0.0\nupper = 1.0\n[[parameter]]\nname = \"b\"\nlower = 0.0\nupper = 1.0\n",
+        )
+        .unwrap()
+    }
+
+    /// Every reader on `path`: Ok, or an error naming the file.
+    fn all_readers(path: &Path) -> Result<(), String> {
+        let start = Instant::now();
+        let name = path.display().to_string();
+        let names = vec!["a".to_string(), "b".to_string()];
+        let s = space2();
+        let errors = [
+            read_space(path).err(),
+            read_history(path, Some(&s)).err(),
+            read_history(path, None).err(),
+            read_points(path, &names, Some(&s)).err(),
+            read_hyperparameters(path, 2).err(),
+        ];
+        for e in errors.into_iter().flatten() {
+            let msg = format!("{e:#}");
+            if !msg.contains(&name) {
+                return Err(format!("error without the file name: {msg}"));
+            }
+        }
+        if start.elapsed() > SLOW {
+            return Err(format!("took {:?}", start.elapsed()));
+        }
+        Ok(())
+    }
+
+    fn corpus(kind: &str) -> Vec<PathBuf> {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/corpus")
+            .join(kind);
+        let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn the_corpus_replays_in_process() {
+        let mut n = 0;
+        for f in corpus("space").into_iter().chain(corpus("history")) {
+            all_readers(&f).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+            n += 1;
+        }
+        assert!(n >= 50, "{n} corpus files");
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/corpus");
+        for (file, field) in [
+            ("space/step.toml", "step"),
+            ("space/dims.toml", "dims"),
+            ("space/lowr.toml", "lowr"),
+            ("space/units.toml", "units"),
+        ] {
+            let msg = format!("{:#}", read_space(&dir.join(file)).unwrap_err());
+            assert!(msg.contains(file) && msg.contains(field), "{msg}");
+        }
+        assert!(read_space(&dir.join("space/valid_units.toml")).is_ok());
+        assert_eq!(
+            read_history(&dir.join("history/valid.csv"), Some(&space2()))
+                .unwrap()
+                .x
+                .len(),
+            3
+        );
+        for bad in [
+            "history/text_cell.csv",
+            "history/negative_variance.csv",
+            "history/ragged.csv",
+        ] {
+            let msg = format!(
+                "{:#}",
+                read_history(&dir.join(bad), Some(&space2())).unwrap_err()
+            );
+            assert!(msg.contains("row 1"), "{bad}: {msg}");
+        }
+    }
+
+    fn cell() -> impl Strategy<Value = String> {
+        prop_oneof![
+            4 => (-2.0..2.0f64).prop_map(|v| v.to_string()),
+            1 => any::<f64>().prop_map(|v| v.to_string()),
+            1 => prop::sample::select(&["nan", "inf", "-inf", "1e400", "", " ", "abc", "0x1", "\"1\"", "1,5", "１"][..])
+                .prop_map(str::to_string),
+            1 => "[ -~]{0,8}",
+        ]
+    }
+
+    fn csv_text() -> impl Strategy<Value = String> {
+        let column = prop_oneof![
+            4 => prop::sample::select(&["a", "b", "mean", "variance"][..]).prop_map(str::to_string),
+            1 => "[ -~]{0,6}",
+        ];
+        (
+            prop::collection::vec(column, 0..6),
+            prop::collection::vec(prop::collection::vec(cell(), 0..7), 0..8),
+            prop::sample::select(&["\n", "\r\n", "\r"][..]),
+            any::<bool>(),
+        )
+            .prop_map(|(header, rows, eol, comment)| {
+                let mut t = String::new();
+                if comment {
+                    t += "# comment";
+                    t += eol;
+                }
+                t += &header.join(",");
+                t += eol;
+                for r in rows {
+                    t += &r.join(",");
+                    t += eol;
+                }
+                t
+            })
+    }
+
+    fn space_text() -> impl Strategy<Value = String> {
+        let field = prop_oneof![
+            4 => prop::sample::select(&["name", "lower", "upper", "unit"][..]).prop_map(str::to_string),
+            1 => "[a-z]{1,6}",
+        ];
+        let value = prop_oneof![
+            any::<f64>().prop_map(|v| if v.is_finite() {
+                format!("{v:?}")
+            } else {
+                "nan".into()
+            }),
+            (-5.0..5.0f64).prop_map(|v| format!("{v:?}")),
+            "[a-z]{0,5}".prop_map(|s| format!("{s:?}")),
+            Just("[1, 2]".to_string()),
+            Just("inf".to_string()),
+        ];
+        (
+            prop::option::of(("[a-z]{1,5}", any::<i32>())),
+            prop::collection::vec(prop::collection::vec((field, value), 0..6), 0..5),
+        )
+            .prop_map(|(top, tables)| {
+                let mut t = top.map(|(k, v)| format!("{k} = {v}\n")).unwrap_or_default();
+                for table in tables {
+                    t += "[[parameter]]\n";
+                    for (k, v) in table {
+                        t += &format!("{k} = {v}\n");
+                    }
+                }
+                t
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 1500, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn fuzz_history_and_points_files(text in csv_text()) {
+            let dir = tempfile::tempdir().unwrap();
+            let p = dir.path().join("fuzz.csv");
+            std::fs::write(&p, &text).unwrap();
+            prop_assert!(all_readers(&p).is_ok(), "{:?}\n{}", all_readers(&p), text);
+        }
+
+        #[test]
+        fn fuzz_space_files(text in space_text()) {
+            let dir = tempfile::tempdir().unwrap();
+            let p = dir.path().join("fuzz.toml");
+            std::fs::write(&p, &text).unwrap();
+            prop_assert!(all_readers(&p).is_ok(), "{:?}\n{}", all_readers(&p), text);
+            // An accepted space has only known fields: re-serialised, it
+            // parses to itself.
+            if let Ok(s) = read_space(&p) {
+                let back: Space = toml::from_str(&toml::to_string(&s).unwrap()).unwrap();
+                prop_assert_eq!(back, s);
+            }
+        }
+
+        #[test]
+        fn fuzz_byte_mutations_of_the_corpus(which in any::<prop::sample::Index>(), edits in prop::collection::vec((0.0..1.0f64, 0u8..3, any::<u8>()), 1..6)) {
+            let files: Vec<PathBuf> = corpus("space").into_iter().chain(corpus("history")).collect();
+            let src = which.get(&files);
+            let mut bytes = std::fs::read(src).unwrap();
+            for (at, kind, b) in edits {
+                let i = ((at * bytes.len() as f64) as usize).min(bytes.len());
+                match kind {
+                    0 => bytes.insert(i, b),
+                    1 if i < bytes.len() => { bytes.remove(i); }
+                    _ if i < bytes.len() => bytes[i] = b,
+                    _ => bytes.push(b),
+                }
+            }
+            let dir = tempfile::tempdir().unwrap();
+            let p = dir.path().join("mutated");
+            std::fs::write(&p, &bytes).unwrap();
+            prop_assert!(all_readers(&p).is_ok(), "{:?} from {}", all_readers(&p), src.display());
+        }
+    }
 }

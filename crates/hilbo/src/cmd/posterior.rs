@@ -309,6 +309,28 @@ fn gaussian_posterior(
     })
 }
 
+/// Refuse a report with a non-finite number (hyperparameters outside the
+/// numerically usable range): never print `null` as a posterior.
+fn check_finite(report: &PosteriorReport) -> anyhow::Result<()> {
+    if !report.log_marginal_likelihood.is_finite() {
+        anyhow::bail!(
+            "the log marginal likelihood is {} with these hyperparameters (lengthscales, signal_variance or noise_variance outside the numerically usable range)",
+            report.log_marginal_likelihood
+        );
+    }
+    for (i, p) in report.points.iter().enumerate() {
+        if !(p.mean.is_finite() && p.variance.is_finite()) {
+            anyhow::bail!(
+                "the posterior at --at row {} is not finite (mean {}, variance {}): lengthscales, signal_variance or noise_variance are outside the numerically usable range",
+                i + 1,
+                p.mean,
+                p.variance
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Run `hilbo posterior`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let space = args.space.as_deref().map(read_space).transpose()?;
@@ -325,7 +347,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         likelihood: args.likelihood,
         hyperparameters,
     };
-    let report = posterior(&history, &at, &options)?;
+    let report = posterior(&history, &at, &options)
+        .and_then(|r| check_finite(&r).map(|()| r))
+        .with_context(|| {
+            let mut files = format!("the history {}", args.history.display());
+            if let Some(h) = &args.hyperparameters {
+                files += &format!(" with the hyperparameters {}", h.display());
+            }
+            format!("no posterior for {files}")
+        })?;
     if args.json {
         return print_json(&report);
     }

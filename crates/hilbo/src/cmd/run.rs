@@ -199,12 +199,7 @@ fn plan(args: &Args) -> anyhow::Result<Plan> {
         (config, source)
     } else {
         let mut config = match &args.config {
-            Some(path) => {
-                let text = std::fs::read_to_string(path)
-                    .with_context(|| format!("reading {}", path.display()))?;
-                ExperimentConfig::from_toml(&text)
-                    .with_context(|| format!("in {}", path.display()))?
-            }
+            Some(path) => ExperimentConfig::from_file(path)?,
             None => ExperimentConfig::default(),
         };
         if let Some(seed) = args.seed {
@@ -238,7 +233,10 @@ fn plan(args: &Args) -> anyhow::Result<Plan> {
     )
     .with_context(|| format!("--source {source_text}"))?;
     // A bad config or source is reported as such, before the journal.
-    config.clone().check()?;
+    config.clone().check().map_err(|e| match &args.config {
+        Some(path) if !resume => e.in_file(path),
+        _ => e,
+    })?;
     if !resume && journal.exists() {
         anyhow::bail!(
             "the journal {} exists already: pass --resume {} to continue it, or another --journal",

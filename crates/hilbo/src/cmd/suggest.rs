@@ -51,9 +51,28 @@ pub struct Args {
     /// at the MAP fit) and log-EI averaged over the samples (thesis 1.3).
     #[arg(long)]
     pub mcmc: bool,
-    /// Hyperparameter samples kept with `--mcmc`, >= 1.
-    #[arg(long, value_name = "N", default_value_t = 32, requires = "mcmc")]
+    /// Hyperparameter samples kept with `--mcmc`, in 1..=256 (the range of
+    /// the experiment config's `mcmc_samples`).
+    #[arg(
+        long,
+        value_name = "N",
+        default_value_t = 32,
+        requires = "mcmc",
+        value_parser = parse_samples
+    )]
     pub samples: usize,
+}
+
+/// The largest `--samples`: the experiment config's cap on `mcmc_samples`.
+pub const MAX_SAMPLES: usize = hilbo_lab::config::MAX_MCMC_SAMPLES;
+
+fn parse_samples(text: &str) -> Result<usize, String> {
+    match text.trim().parse::<usize>() {
+        Ok(n) if (1..=MAX_SAMPLES).contains(&n) => Ok(n),
+        _ => Err(format!(
+            "--samples {text} is not allowed: must be an integer in 1..={MAX_SAMPLES}"
+        )),
+    }
 }
 
 /// How the next setting is computed.
@@ -165,7 +184,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let space = read_space(&args.space)?;
     let history = read_history(&args.history, Some(&space))?;
     let options = ProposeOptions::from_args(&args);
-    let p = propose(&history, &space, &options)?;
+    let p = propose(&history, &space, &options)
+        .with_context(|| format!("no proposal for the history {}", args.history.display()))?;
     if args.json {
         return print_json(&JsonProposal {
             x: &p.x,
