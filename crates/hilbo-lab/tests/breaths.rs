@@ -7,6 +7,7 @@ use hilbo_lab::breaths::{
     BreathFormat, BreathsError, detect_format, read_breaths, read_cosmed_xlsx, read_csv,
     read_parvo_csv, split_conditions,
 };
+use hilbo_lab::source::{Field, LineError};
 
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let p = dir.join(name);
@@ -26,9 +27,11 @@ fn csv_reads_columns_in_any_order_with_markers() {
     let p = write(
         dir.path(),
         "b.csv",
-        "marker,VCO2_ml_min,time_s,vo2_ml_min,extra\nA,850,0,1000,x\n,860,2.5,1010,y\n\nB,700,5,800,z\n",
+        "marker,VCO2_ml_min,time_s,vo2_ml_min\nA,850,0,1000\n,860,2.5,1010\n\nB,700,5,800\n",
     );
-    let b = read_csv(&p).unwrap();
+    let r = read_csv(&p).unwrap();
+    assert!(r.rejected.is_empty());
+    let b = r.breaths;
     assert_eq!(b.len(), 3);
     assert_eq!(b[1].time_s, 2.5);
     assert_eq!(b[1].vo2_ml_min, 1010.0);
@@ -46,31 +49,49 @@ fn csv_errors_name_file_row_and_column() {
     let dir = tempfile::tempdir().unwrap();
     let p = write(dir.path(), "m.csv", "time_s,vo2_ml_min\n0,1000\n");
     let e = read_csv(&p).unwrap_err();
-    assert!(matches!(
-        e,
-        BreathsError::MissingColumn {
-            column: "vco2_ml_min",
-            ..
-        }
-    ));
+    assert!(
+        matches!(
+            e,
+            BreathsError::Header {
+                line: 1,
+                reason: LineError::IncompleteHeader { field: Field::Vco2 },
+                ..
+            }
+        ),
+        "{e}"
+    );
     let msg = e.to_string();
     assert!(
         msg.contains("m.csv") && msg.contains("vco2_ml_min"),
         "{msg}"
     );
-
+    // An unknown column is an error naming it.
     let p = write(
         dir.path(),
-        "v.csv",
-        "time_s,vo2_ml_min,vco2_ml_min\n0,1000,850\n2,abc,850\n",
+        "x.csv",
+        "time_s,vo2_ml_min,vco2_ml_min,extra\n0,1000,850,x\n",
     );
     let msg = read_csv(&p).unwrap_err().to_string();
     assert!(
-        msg.contains("v.csv")
-            && msg.contains("row 3")
-            && msg.contains("vo2_ml_min")
-            && msg.contains("abc"),
+        msg.contains("x.csv") && msg.contains("column 4") && msg.contains("`extra`"),
         "{msg}"
+    );
+
+    // A row that is not a breath is a counted rejection with its row.
+    let p = write(
+        dir.path(),
+        "v.csv",
+        "time_s,vo2_ml_min,vco2_ml_min\n0,1000,850\n2,abc,850\n4,1010,860\n",
+    );
+    let r = read_csv(&p).unwrap();
+    assert_eq!(r.breaths.len(), 2);
+    assert_eq!(r.rejected.len(), 1);
+    assert_eq!(r.rejected[0].row, 3);
+    assert_eq!(r.rejected[0].text, "2,abc,850");
+    assert!(
+        r.rejected[0].reason.contains("vo2_ml_min") && r.rejected[0].reason.contains("abc"),
+        "{:?}",
+        r.rejected
     );
 
     let p = write(
@@ -128,7 +149,9 @@ fn parvo_reads_litres_minutes_and_events() {
     let dir = tempfile::tempdir().unwrap();
     let p = write(dir.path(), "parvo.csv", PARVO);
     assert_eq!(detect_format(&p).unwrap(), BreathFormat::ParvoCsv);
-    let b = read_breaths(&p, None).unwrap();
+    let r = read_breaths(&p, None).unwrap();
+    assert!(r.rejected.is_empty());
+    let b = r.breaths;
     assert_eq!(b.len(), 4);
     assert!((b[0].time_s - 3.0).abs() < 1e-9);
     assert!((b[2].time_s - 9.0).abs() < 1e-9);
@@ -140,10 +163,14 @@ fn parvo_reads_litres_minutes_and_events() {
 
     let bad = PARVO.replace("0.10,1.02", "0.10,x.02");
     let p = write(dir.path(), "bad.csv", &bad);
-    let msg = read_parvo_csv(&p).unwrap_err().to_string();
+    let r = read_parvo_csv(&p).unwrap();
+    assert_eq!(r.breaths.len(), 3);
+    assert_eq!(r.rejected.len(), 1);
+    assert_eq!(r.rejected[0].row, 12);
     assert!(
-        msg.contains("bad.csv") && msg.contains("row 12") && msg.contains("VO2"),
-        "{msg}"
+        r.rejected[0].reason.contains("VO2") && r.rejected[0].reason.contains("x.02"),
+        "{:?}",
+        r.rejected
     );
 
     let p = write(dir.path(), "nohdr.csv", "Parvo,,\nfoo,bar,baz\n");
@@ -158,7 +185,9 @@ fn parvo_reads_litres_minutes_and_events() {
 fn cosmed_xlsx_reads_the_data_sheet() {
     let p = fixture("cosmed_ok.xlsx");
     assert_eq!(detect_format(&p).unwrap(), BreathFormat::CosmedXlsx);
-    let b = read_cosmed_xlsx(&p).unwrap();
+    let r = read_cosmed_xlsx(&p).unwrap();
+    assert!(r.rejected.is_empty());
+    let b = r.breaths;
     assert_eq!(b.len(), 7);
     let times = [3.0, 5.5, 8.0, 10.5, 13.0, 15.5, 18.0];
     for (br, t) in b.iter().zip(times) {
@@ -183,12 +212,13 @@ fn cosmed_xlsx_errors() {
     );
     assert!(msg.contains("M (VO2)") && msg.contains("L/min"), "{msg}");
 
-    let msg = read_cosmed_xlsx(&fixture("cosmed_bad_cell.xlsx"))
-        .unwrap_err()
-        .to_string();
+    let r = read_cosmed_xlsx(&fixture("cosmed_bad_cell.xlsx")).unwrap();
+    assert_eq!(r.rejected.len(), 1, "{:?}", r.rejected);
+    assert_eq!(r.rejected[0].row, 6);
+    let reason = &r.rejected[0].reason;
     assert!(
-        msg.contains("row 6") && msg.contains("M (VO2)") && msg.contains("abc"),
-        "{msg}"
+        reason.contains("M (VO2)") && reason.contains("abc"),
+        "{reason}"
     );
 
     let e = read_cosmed_xlsx(&fixture("cosmed_no_data_sheet.xlsx")).unwrap_err();

@@ -3,9 +3,12 @@
 use std::path::{Path, PathBuf};
 
 mod common;
+#[path = "../../hilbo-lab/tests/support/xlsx.rs"]
+mod xlsx;
 
-use common::{hilbo, json, stderr};
+use common::{hilbo, hilbo_in, json, small_experiment, stderr, write};
 use hilbo_core::estimate::{SyntheticConfig, synthetic_breaths};
+use hilbo_lab::journal::Journal;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -147,7 +150,7 @@ fn bad_input_gives_clear_errors() {
     let missing = w("missing.csv", b"time_s,vo2_ml_min\n0,1000\n");
     fails_with(
         &["estimate", &missing],
-        &["missing.csv", "missing column `vco2_ml_min`"],
+        &["missing.csv", "line 1", "no vco2_ml_min column"],
     );
 
     let litres = w(
@@ -159,13 +162,13 @@ fn bad_input_gives_clear_errors() {
         &["litres.csv", "row 2", "vo2_ml_min", "L/min"],
     );
 
-    let bad_cell = w(
-        "cell.csv",
-        b"time_s,vo2_ml_min,vco2_ml_min\n0,1000,850\n2.5,1000,oops\n",
+    let bad_header = w(
+        "header.csv",
+        b"time_s,vo2_l_min,vco2_ml_min\n0,1000,850\n2.5,1000,850\n",
     );
     fails_with(
-        &["estimate", &bad_cell],
-        &["cell.csv", "row 3", "vco2_ml_min", "oops"],
+        &["estimate", &bad_header],
+        &["header.csv", "line 1", "column 2", "`vo2_l_min`"],
     );
 
     // every breath of condition B is rejected (RER 0.3)
@@ -206,4 +209,190 @@ fn bad_input_gives_clear_errors() {
         &["estimate", &empty, "--estimator", "kf", "--tune"],
         &["--tune", "ukf"],
     );
+}
+
+/// Breaths every 2.5 s at 1000 / 850 mL/min with small variation.
+fn steady(n: usize, t0: f64) -> Vec<(f64, f64, f64)> {
+    (0..n)
+        .map(|i| {
+            let v = 1000.0 + 30.0 * ((i as f64) * 0.7).sin();
+            (t0 + 2.5 * i as f64, v, 0.85 * v)
+        })
+        .collect()
+}
+
+#[test]
+fn an_unparsable_row_is_a_counted_rejection_in_estimate_and_in_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut text = String::from("time_s,vo2_ml_min,vco2_ml_min\n");
+    for (i, (t, v, c)) in steady(40, 0.0).into_iter().enumerate() {
+        text += &format!("{t},{v},{c}\n");
+        if i == 0 {
+            text += "12,abc,800\n"; // row 3
+        }
+    }
+    let p = write(dir.path(), "b.csv", &text);
+    let ps = p.to_str().unwrap();
+    let o = hilbo(&["estimate", ps, "--json"]);
+    let v = json(&o);
+    assert_eq!(v["malformed"], 1);
+    assert_eq!(v["accepted"], 40);
+    let row = &v["malformed_rows"][0];
+    assert_eq!(row["row"], 3);
+    assert_eq!(row["text"], "12,abc,800");
+    let reason = row["reason"].as_str().unwrap().to_string();
+    assert!(
+        reason.contains("vo2_ml_min") && reason.contains("abc"),
+        "{reason}"
+    );
+    assert!(stderr(&o).contains("row 3"), "{}", stderr(&o));
+    let human = hilbo(&["estimate", ps]);
+    assert!(human.status.success(), "{}", stderr(&human));
+    let out = String::from_utf8_lossy(&human.stdout);
+    assert!(out.contains("rows not read: 1 (first: row 3"), "{out}");
+
+    // The same file replayed by `hilbo run`: the same row, the same reason.
+    write(dir.path(), "exp.toml", &small_experiment(3, 10.0, ""));
+    let o = hilbo_in(
+        dir.path(),
+        &[
+            "run",
+            "--config",
+            "exp.toml",
+            "--source",
+            "file:b.csv",
+            "--journal",
+            "j.sqlite",
+            "--json",
+        ],
+    );
+    let summary = json(&o);
+    assert_eq!(summary["malformed"], 1);
+    let j = Journal::open_read_only(&dir.path().join("j.sqlite")).unwrap();
+    let malformed: Vec<serde_json::Value> = j
+        .events::<serde_json::Value>()
+        .unwrap()
+        .into_iter()
+        .filter(|e| e.kind == "malformed")
+        .map(|e| e.event)
+        .collect();
+    assert_eq!(malformed.len(), 1);
+    assert_eq!(
+        malformed[0]["reason"].as_str().unwrap(),
+        format!("line 3: {reason}")
+    );
+}
+
+#[test]
+fn a_wrong_header_is_an_error_naming_file_and_column_in_estimate_and_in_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut text = String::from("time_s,vo2_ml_min,vco2,rer\n");
+    for (t, v, c) in steady(10, 0.0) {
+        text += &format!("{t},{v},{c},0.85\n");
+    }
+    let p = write(dir.path(), "h.csv", &text);
+    fails_with(
+        &["estimate", p.to_str().unwrap()],
+        &["h.csv", "line 1", "column 4", "`rer`"],
+    );
+    write(dir.path(), "exp.toml", &small_experiment(3, 10.0, ""));
+    let o = hilbo_in(
+        dir.path(),
+        &[
+            "run",
+            "--config",
+            "exp.toml",
+            "--source",
+            "file:h.csv",
+            "--journal",
+            "j.sqlite",
+        ],
+    );
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("h.csv") && e.contains("line 1") && e.contains("`rer`"),
+        "{e}"
+    );
+    assert!(
+        !dir.path().join("j.sqlite").exists(),
+        "refused before a journal is made"
+    );
+}
+
+#[test]
+fn an_xlsx_with_a_far_cell_is_read_sparse_in_bounded_time() {
+    // The breath table plus one cell at ZZ100000: a dense read would make a
+    // grid of 702 x 100,000 cells (2.2 GB).
+    let breaths: Vec<(f64, f64, f64, Option<&str>)> = steady(12, 3.0)
+        .into_iter()
+        .enumerate()
+        .map(|(i, (t, v, c))| (t, v, c, (i == 0).then_some("A")))
+        .collect();
+    let mut rows = xlsx::cosmed_rows(&breaths);
+    rows.push_str(&format!(
+        r#"<row r="100000">{}</row>"#,
+        xlsx::cell(701, 100_000, "1")
+    ));
+    let book = xlsx::workbook(&[("Data", Some("A1:ZZ100000"), &rows)]);
+    assert!(book.len() < 8_000, "{} bytes", book.len());
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("far.xlsx");
+    std::fs::write(&p, &book).unwrap();
+    let start = std::time::Instant::now();
+    let v = json(&hilbo(&["estimate", p.to_str().unwrap(), "--json"]));
+    let took = start.elapsed();
+    assert_eq!(v["accepted"], 12);
+    assert_eq!(v["marker"], "A");
+    assert_eq!(v["malformed"], 0);
+    assert!(took < std::time::Duration::from_secs(10), "{took:?}");
+}
+
+#[test]
+fn tune_on_a_200k_row_file_is_bounded() {
+    // 40 conditions of 5,000 breaths.
+    let dir = tempfile::tempdir().unwrap();
+    let mut text = String::from("time_s,vo2_ml_min,vco2_ml_min,marker\n");
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut t = 0.0;
+    for c in 0..40 {
+        let cost = 280.0 + 5.0 * c as f64;
+        let b = synthetic_breaths(
+            &SyntheticConfig {
+                start_cost: 300.0,
+                cost,
+                time_offset_s: t,
+                duration_s: 5000.0 * 6.0,
+                marker: Some(format!("c{c}")),
+                ..Default::default()
+            },
+            &mut rng,
+        )
+        .unwrap();
+        let b = &b[..5000];
+        for x in b {
+            text += &format!(
+                "{},{},{},{}\n",
+                x.time_s,
+                x.vo2_ml_min,
+                x.vco2_ml_min,
+                x.marker.as_deref().unwrap_or("")
+            );
+        }
+        t = b.last().unwrap().time_s + 2.5;
+    }
+    let rows = text.lines().count() - 1;
+    assert!(rows >= 190_000, "{rows} rows");
+    let p = write(dir.path(), "long.csv", &text);
+    let start = std::time::Instant::now();
+    let o = hilbo(&["estimate", p.to_str().unwrap(), "--tune", "--json"]);
+    let took = start.elapsed();
+    let v = json(&o);
+    let m = v["tuned"]["measurements"].as_u64().unwrap();
+    assert!(m <= 10_000 && m >= 9_000, "{m} measurements");
+    assert!(stderr(&o).contains("tuned on"), "{}", stderr(&o));
+    assert!(took < std::time::Duration::from_secs(120), "{took:?}");
+    eprintln!("estimate --tune on {rows} rows: {took:?}, {m} measurements");
+    let help = hilbo(&["estimate", "--help"]);
+    assert!(String::from_utf8_lossy(&help.stdout).contains("at most 10,000"));
 }

@@ -529,3 +529,91 @@ fn with_a_live_cart_mcmc_runs_on_a_worker_and_its_proposals_are_journaled() {
         "{proposals:?}"
     );
 }
+
+/// An experiment whose evaluations take 60 breaths each, so that hundreds
+/// of breaths make only a few evaluations.
+fn long_evaluations(seed: u64, budget_min: f64) -> String {
+    format!(
+        "seed = {seed}\nexploration = 2\nmax_breaths = 60\nmin_breaths = 60\nmax_seconds = 60.0\nbreak_min = 0.5\nbudget_min = {budget_min}\n\n[estimator]\ntune = false\n"
+    )
+}
+
+#[test]
+fn a_second_connection_loses_none_of_the_first_ones_lines() {
+    let dir = tempfile::tempdir().unwrap();
+    write(dir.path(), "exp.toml", &long_evaluations(11, 10.0));
+    let (mut run, mut a) = start_tcp(dir.path(), &[]);
+    // Connection A: 5,000 lines at once (about 60 KB, more than the session
+    // reads before B arrives), then it stays open: a breath every 10th line,
+    // the others malformed (`12,abc,800`), each journaled either way.
+    let n_a = 5000;
+    let mut a_times = Vec::new();
+    let mut text = String::new();
+    for i in 0..n_a {
+        if i % 10 == 0 {
+            let t = 0.5 * a_times.len() as f64;
+            a_times.push(t);
+            text += &csv(breath(t, i));
+        } else {
+            text += &format!("{i},abc,800\n");
+        }
+    }
+    a.write_all(text.as_bytes()).expect("A writes its lines");
+    a.flush().unwrap();
+    // Connection B arrives while A's lines are still being read.
+    let addr = a.peer_addr().unwrap();
+    let mut b = TcpStream::connect(addr).expect("a second bridge connects");
+    let mut t = a_times.last().unwrap() + 2.5;
+    let mut cr_time = None;
+    for i in 0..2000 {
+        let line = if i == 3 {
+            // A bare CR inside a line: malformed, not a breath at `t`.
+            cr_time = Some(t);
+            format!("{t},1000,850\rgarbage\n")
+        } else {
+            csv(breath(t, i))
+        };
+        if !send(&mut b, &line) {
+            break;
+        }
+        t += 2.5;
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let (ok, stdout, stderr) = run.finish();
+    drop(a);
+    assert!(ok, "stderr: {stderr}");
+    assert!(stderr.contains("replaced by a new connection"), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_str(&stdout).expect("JSON summary");
+    let j = journal(&dir.path().join("j.sqlite"));
+    let breaths = j.breaths::<serde_json::Value>().expect("breaths");
+    let last_a = *a_times.last().unwrap();
+    let from_a: Vec<f64> = breaths
+        .iter()
+        .map(|b| b.session_time_s)
+        .filter(|&t| t <= last_a + 1e-9)
+        .collect();
+    assert_eq!(from_a, a_times, "every breath of A, in the order sent");
+    assert_eq!(
+        accepted_times(&j)
+            .into_iter()
+            .filter(|&t| t <= last_a + 1e-9)
+            .count(),
+        a_times.len()
+    );
+    // The CR line is one malformed line with its reason, not a breath.
+    let cr_time = cr_time.expect("the CR line was sent");
+    assert!(
+        breaths
+            .iter()
+            .all(|b| (b.session_time_s - cr_time).abs() > 1e-9),
+        "the line with a CR is not a breath"
+    );
+    let malformed: Vec<String> = event_kinds(&j)
+        .into_iter()
+        .filter(|e| e.0 == "malformed")
+        .map(|e| e.1["reason"].as_str().unwrap_or_default().to_string())
+        .collect();
+    assert_eq!(malformed.len(), 1, "{malformed:?}");
+    assert!(malformed[0].contains("carriage return"), "{malformed:?}");
+    assert_eq!(summary["malformed"], 1);
+}

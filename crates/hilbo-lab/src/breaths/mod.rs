@@ -3,9 +3,13 @@
 //! Three formats are read into [`Breath`]s (time in s, VO2 and VCO2 in
 //! mL/min, an optional marker):
 //!
-//! - **breaths CSV** ([`read_csv`]): a header row with `time_s`,
-//!   `vo2_ml_min`, `vco2_ml_min` and optionally `marker` (any order, case
-//!   insensitive, other columns ignored), one breath per row;
+//! - **breaths CSV** ([`read_csv`]): the line format of a live session
+//!   ([`crate::source::line`]), read with the file policy of
+//!   [`crate::source::file`], the same reader as `hilbo run --source file:`:
+//!   an optional header row naming `time_s` (`t`, `time`), `vo2_ml_min`
+//!   (`vo2`), `vco2_ml_min` (`vco2`) and optionally `marker` (any order,
+//!   case insensitive; an unknown or repeated column is an error naming it),
+//!   one breath per row (CSV or a JSON object);
 //! - **COSMED Omnia xlsx** ([`read_cosmed_xlsx`]): the sheet `Data` of the
 //!   Omnia export. Its breath table starts right of the subject columns: a
 //!   header row (within the first 10 rows) with the cells `t`, `VO2`, `VCO2`
@@ -29,10 +33,26 @@
 //! `time_s` is a breaths CSV; one with a `TIME` header row is a Parvo
 //! export).
 //!
-//! Errors name the file, the row (1-based, as a spreadsheet shows it) and the
-//! column. Values that look like L/min where mL/min is expected (a median
-//! VO2 below 10) are reported as such rather than silently rejected breath by
-//! breath.
+//! # One rejection policy
+//!
+//! In every format a data row that cannot be read (a cell that is not a
+//! number, a wrong number of columns, a stray carriage return, ...) is a
+//! [`RejectedRow`]: counted, with its row number (1-based, as a spreadsheet
+//! shows it) and its reason, and skipped; it never stops the reading. What
+//! makes the whole file unusable is an error naming the file and the
+//! column: a missing or wrong header, a sheet that is not there, values
+//! that look like L/min where mL/min is expected (a median VO2 below 10,
+//! rather than rejecting every breath), no breath at all.
+//!
+//! # Bounds
+//!
+//! A text file larger than [`MAX_FILE_BYTES`] is refused before it is read.
+//! An xlsx sheet is read cell by cell, keeping only the cells of the breath
+//! table, so its memory follows the cells present, not the sheet's extent
+//! (one cell at `ZZ100000` does not make a 702 x 100,000 grid); a sheet
+//! with more than [`MAX_XLSX_CELLS`] cells, or a breath table with more
+//! than [`MAX_ROWS`] rows, is refused with an error naming the file and
+//! the limit.
 //!
 //! [`split_conditions`] cuts a recording into conditions at every breath
 //! with a marker.
@@ -45,9 +65,38 @@ use std::path::{Path, PathBuf};
 
 use hilbo_core::estimate::Breath;
 
-pub use cosmed::read_cosmed_xlsx;
+pub use cosmed::{MAX_XLSX_CELLS, read_cosmed_xlsx};
 pub use csv_format::{parse_csv, read_csv};
 pub use parvo::{parse_parvo_csv, read_parvo_csv};
+
+/// The largest text breath file read (bytes).
+pub const MAX_FILE_BYTES: u64 = 256 * 1024 * 1024;
+
+/// The most rows a breath table may have (rejected rows included).
+pub const MAX_ROWS: usize = 2_000_000;
+
+/// A data row that could not be read as a breath, skipped.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct RejectedRow {
+    /// 1-based row (line) number, as a spreadsheet or editor shows it.
+    pub row: u64,
+    /// The row's text (cells joined by commas for a spreadsheet; an
+    /// overlong line is cut and ends in `...`).
+    pub text: String,
+    /// Why it is not a breath, naming the column.
+    pub reason: String,
+}
+
+/// The breaths of a file and the rows that were not breaths.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BreathRecording {
+    /// The format read.
+    pub format: BreathFormat,
+    /// The breaths, in file order.
+    pub breaths: Vec<Breath>,
+    /// The data rows that could not be read, in file order.
+    pub rejected: Vec<RejectedRow>,
+}
 
 /// Why a breath file could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -132,12 +181,56 @@ pub enum BreathsError {
         /// What is wrong.
         message: String,
     },
+    /// The header line names an unknown, repeated or missing column.
+    #[error("{path}, line {line}: {reason}")]
+    Header {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line of the header.
+        line: u64,
+        /// What is wrong, naming the column.
+        reason: crate::source::LineError,
+    },
+    /// The file is larger than a bound of the readers.
+    #[error("{path}: {what} exceeds the limit of {limit} {unit}")]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// What is too large, with its size.
+        what: String,
+        /// The limit.
+        limit: u64,
+        /// The limit's unit.
+        unit: &'static str,
+    },
     /// The file holds no breaths.
-    #[error("{path}: no breaths found")]
+    #[error("{path}: no breaths found{detail}")]
     Empty {
         /// The file.
         path: PathBuf,
+        /// The rows that were rejected, if any (`; 3 rows rejected, the
+        /// first: row 2: ...`), or empty.
+        detail: String,
     },
+}
+
+impl BreathsError {
+    /// [`BreathsError::Empty`] with the first rejected row, if any.
+    pub(crate) fn empty(path: &Path, rejected: &[RejectedRow]) -> Self {
+        let detail = match rejected.first() {
+            None => String::new(),
+            Some(r) => format!(
+                "; {} row(s) rejected, the first: row {}: {}",
+                rejected.len(),
+                r.row,
+                r.reason
+            ),
+        };
+        BreathsError::Empty {
+            path: path.to_path_buf(),
+            detail,
+        }
+    }
 }
 
 /// The supported formats.
@@ -170,9 +263,29 @@ fn io_err(path: &Path, source: std::io::Error) -> BreathsError {
     }
 }
 
+/// Read `path` whole, refusing a file larger than [`MAX_FILE_BYTES`].
+fn read_bounded(path: &Path) -> Result<Vec<u8>, BreathsError> {
+    use std::io::Read;
+    let file = std::fs::File::open(path).map_err(|e| io_err(path, e))?;
+    let mut bytes = Vec::new();
+    // One byte more than the limit tells a file at the limit from a larger one.
+    file.take(MAX_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| io_err(path, e))?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(BreathsError::TooLarge {
+            path: path.to_path_buf(),
+            what: "the file's size".into(),
+            limit: MAX_FILE_BYTES,
+            unit: "bytes",
+        });
+    }
+    Ok(bytes)
+}
+
 /// Read `path` as text, rejecting binary content.
 fn read_text(path: &Path, expected: &'static str) -> Result<String, BreathsError> {
-    let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
+    let bytes = read_bounded(path)?;
     text_from_bytes(path, bytes, expected)
 }
 
@@ -212,11 +325,18 @@ fn text_from_bytes(
 /// [`BreathsError::Io`], or [`BreathsError::NotThisFormat`] when no
 /// supported layout is recognised.
 pub fn detect_format(path: &Path) -> Result<BreathFormat, BreathsError> {
-    let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
-    if bytes.starts_with(b"PK\x03\x04") {
+    let mut head = Vec::new();
+    {
+        use std::io::Read;
+        let file = std::fs::File::open(path).map_err(|e| io_err(path, e))?;
+        file.take(4)
+            .read_to_end(&mut head)
+            .map_err(|e| io_err(path, e))?;
+    }
+    if head.starts_with(b"PK\x03\x04") {
         return Ok(BreathFormat::CosmedXlsx);
     }
-    let text = text_from_bytes(path, bytes, "breath")?;
+    let text = read_text(path, "breath")?;
     let first = text.lines().next().unwrap_or("").to_ascii_lowercase();
     if first
         .split(',')
@@ -226,6 +346,9 @@ pub fn detect_format(path: &Path) -> Result<BreathFormat, BreathsError> {
     }
     if parvo::find_header(&text).is_some() {
         return Ok(BreathFormat::ParvoCsv);
+    }
+    if csv_format::looks_like_lines(&text) {
+        return Ok(BreathFormat::Csv);
     }
     Err(BreathsError::NotThisFormat {
         path: path.to_path_buf(),
@@ -246,7 +369,7 @@ pub fn detect_format(path: &Path) -> Result<BreathFormat, BreathsError> {
 pub fn read_breaths(
     path: &Path,
     format: Option<BreathFormat>,
-) -> Result<Vec<Breath>, BreathsError> {
+) -> Result<BreathRecording, BreathsError> {
     let format = match format {
         Some(f) => f,
         None => detect_format(path)?,

@@ -5,7 +5,10 @@ use std::path::Path;
 
 use hilbo_core::estimate::Breath;
 
-use super::{BreathsError, median, parse_clock, read_text};
+use super::{
+    BreathFormat, BreathRecording, BreathsError, MAX_ROWS, RejectedRow, median, parse_clock,
+    read_text,
+};
 
 const EXPECTED: &str = "Parvo TrueOne CSV";
 
@@ -17,15 +20,36 @@ fn squish(cell: &str) -> String {
         .collect()
 }
 
-fn rows(text: &str) -> Vec<(usize, Vec<String>)> {
+/// A row: its 1-based line and its trimmed cells, or the CSV layer's
+/// message for a row it could not read.
+type Row = (usize, Result<Vec<String>, String>);
+
+fn rows(text: &str) -> Vec<Row> {
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(false)
         .flexible(true)
         .from_reader(text.as_bytes());
     let mut out = Vec::new();
-    for rec in reader.records().flatten() {
-        let line = rec.position().map(|p| p.line() as usize).unwrap_or(0);
-        out.push((line, rec.iter().map(|c| c.trim().to_owned()).collect()));
+    let mut record = csv::StringRecord::new();
+    loop {
+        match reader.read_record(&mut record) {
+            Ok(false) => break,
+            Ok(true) => {
+                let line = record.position().map(|p| p.line() as usize).unwrap_or(0);
+                out.push((
+                    line,
+                    Ok(record.iter().map(|c| c.trim().to_owned()).collect()),
+                ));
+            }
+            Err(e) => {
+                let line = e.position().map(|p| p.line() as usize).unwrap_or(0);
+                let fatal = matches!(e.kind(), csv::ErrorKind::Io(_));
+                out.push((line, Err(e.to_string())));
+                if fatal {
+                    break;
+                }
+            }
+        }
     }
     out
 }
@@ -36,8 +60,9 @@ pub(super) fn find_header(text: &str) -> Option<(usize, usize, usize, usize)> {
     header_in(&rows(text))
 }
 
-fn header_in(rows: &[(usize, Vec<String>)]) -> Option<(usize, usize, usize, usize)> {
+fn header_in(rows: &[Row]) -> Option<(usize, usize, usize, usize)> {
     for (k, (_, cells)) in rows.iter().enumerate().take(200) {
+        let Ok(cells) = cells else { continue };
         let sq: Vec<String> = cells.iter().map(|c| squish(c)).collect();
         let pos = |name: &str| sq.iter().position(|c| c == name);
         if let (Some(t), Some(o), Some(c)) = (pos("TIME"), pos("VO2"), pos("VCO2")) {
@@ -57,8 +82,10 @@ fn parse_minutes(cell: &str) -> Option<f64> {
 /// Read a Parvo TrueOne CSV export.
 ///
 /// # Errors
-/// [`BreathsError`] naming the file, row and column.
-pub fn read_parvo_csv(path: &Path) -> Result<Vec<Breath>, BreathsError> {
+/// [`BreathsError`] naming the file (and the column): no header row, no
+/// breaths, too large. A data row that cannot be read is a
+/// [`RejectedRow`], not an error.
+pub fn read_parvo_csv(path: &Path) -> Result<BreathRecording, BreathsError> {
     let text = read_text(path, EXPECTED)?;
     parse_parvo_csv(&text, path)
 }
@@ -67,7 +94,7 @@ pub fn read_parvo_csv(path: &Path) -> Result<Vec<Breath>, BreathsError> {
 ///
 /// # Errors
 /// As [`read_parvo_csv`].
-pub fn parse_parvo_csv(text: &str, path: &Path) -> Result<Vec<Breath>, BreathsError> {
+pub fn parse_parvo_csv(text: &str, path: &Path) -> Result<BreathRecording, BreathsError> {
     let rows = rows(text);
     let Some((hk, it, io2, ico2)) = header_in(&rows) else {
         return Err(BreathsError::MissingColumn {
@@ -77,10 +104,37 @@ pub fn parse_parvo_csv(text: &str, path: &Path) -> Result<Vec<Breath>, BreathsEr
         });
     };
     let mut breaths = Vec::new();
+    let mut rejected = Vec::new();
     let mut started = false;
     let mut end = rows.len();
     for (k, (line, cells)) in rows.iter().enumerate().skip(hk + 1) {
+        if breaths.len() + rejected.len() >= MAX_ROWS {
+            return Err(BreathsError::TooLarge {
+                path: path.to_path_buf(),
+                what: "the number of rows".into(),
+                limit: MAX_ROWS as u64,
+                unit: "rows",
+            });
+        }
+        let cells = match cells {
+            Ok(cells) => cells,
+            Err(message) => {
+                if started {
+                    rejected.push(RejectedRow {
+                        row: *line as u64,
+                        text: String::new(),
+                        reason: format!("unreadable CSV: {message}"),
+                    });
+                }
+                continue;
+            }
+        };
         let cell = |i: usize| cells.get(i).map(String::as_str).unwrap_or("");
+        let reject = |column: &str, value: &str, expected: &str| RejectedRow {
+            row: *line as u64,
+            text: cells.join(","),
+            reason: format!("column {column}: `{value}` is not {expected}"),
+        };
         let tcell = cell(it);
         if tcell.is_empty() {
             if started {
@@ -89,35 +143,22 @@ pub fn parse_parvo_csv(text: &str, path: &Path) -> Result<Vec<Breath>, BreathsEr
             }
             continue;
         }
-        let Some(t) = parse_minutes(tcell) else {
+        let Some(t) = parse_minutes(tcell).filter(|t| t.is_finite()) else {
             if started {
-                return Err(BreathsError::BadValue {
-                    path: path.to_path_buf(),
-                    row: *line,
-                    column: "TIME".into(),
-                    value: tcell.into(),
-                    expected: "a time in minutes",
-                });
+                rejected.push(reject("TIME", tcell, "a time in minutes"));
             }
-            continue; // qualifier or unit rows under the header
+            continue; // before the first breath: qualifier or unit rows
         };
         started = true;
-        let num = |i: usize, col: &str| -> Result<f64, BreathsError> {
-            cell(i).parse::<f64>().map_err(|_| BreathsError::BadValue {
-                path: path.to_path_buf(),
-                row: *line,
-                column: col.into(),
-                value: cell(i).into(),
-                expected: "a number",
-            })
-        };
-        let (vo2, vco2) = (num(io2, "VO2")?, num(ico2, "VCO2")?);
-        breaths.push(Breath::new(t, vo2, vco2));
+        let num = |i: usize| cell(i).parse::<f64>().ok().filter(|v| v.is_finite());
+        match (num(io2), num(ico2)) {
+            (Some(vo2), Some(vco2)) => breaths.push(Breath::new(t, vo2, vco2)),
+            (None, _) => rejected.push(reject("VO2", cell(io2), "a finite number")),
+            (_, None) => rejected.push(reject("VCO2", cell(ico2), "a finite number")),
+        }
     }
     if breaths.is_empty() {
-        return Err(BreathsError::Empty {
-            path: path.to_path_buf(),
-        });
+        return Err(BreathsError::empty(path, &rejected));
     }
     // VO2 in L/min (STPD) unless the values are already in mL/min.
     let m = median(breaths.iter().map(|b| b.vo2_ml_min)).unwrap_or(0.0);
@@ -131,6 +172,7 @@ pub fn parse_parvo_csv(text: &str, path: &Path) -> Result<Vec<Breath>, BreathsEr
     let mut events: Vec<(f64, String)> = Vec::new();
     let mut in_events = false;
     for (_, cells) in rows.iter().skip(end) {
+        let Ok(cells) = cells else { continue };
         let first = cells.first().map(String::as_str).unwrap_or("");
         if squish(first).eq_ignore_ascii_case("events") {
             in_events = true;
@@ -144,13 +186,30 @@ pub fn parse_parvo_csv(text: &str, path: &Path) -> Result<Vec<Breath>, BreathsEr
             }
         }
     }
+    mark_events(&mut breaths, events);
+    Ok(BreathRecording {
+        format: BreathFormat::ParvoCsv,
+        breaths,
+        rejected,
+    })
+}
+
+/// Each event marks the first breath (in time) at or after its time that
+/// has no marker yet; events are taken in time order. One pass over the
+/// breaths sorted by time, so a file with many events stays linear.
+fn mark_events(breaths: &mut [Breath], mut events: Vec<(f64, String)>) {
+    events.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut order: Vec<usize> = (0..breaths.len()).collect();
+    order.sort_by(|&a, &b| breaths[a].time_s.total_cmp(&breaths[b].time_s));
+    let mut next = 0;
     for (t, text) in events {
-        if let Some(b) = breaths
-            .iter_mut()
-            .find(|b| b.time_s >= t - 1e-9 && b.marker.is_none())
+        while next < order.len()
+            && (breaths[order[next]].time_s < t - 1e-9 || breaths[order[next]].marker.is_some())
         {
-            b.marker = Some(text);
+            next += 1;
         }
+        let Some(&i) = order.get(next) else { break };
+        breaths[i].marker = Some(text);
+        next += 1;
     }
-    Ok(breaths)
 }

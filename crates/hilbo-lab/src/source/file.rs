@@ -18,10 +18,23 @@
 //!   detection sees it.
 //!
 //! [`read_items`] is the synchronous form: an iterator over any
-//! `std::io::BufRead`, for `hilbo replay` and the tests.
+//! `std::io::BufRead`, for `hilbo replay`, the breaths CSV reader of
+//! `hilbo estimate` ([`crate::breaths::read_csv`]) and the tests.
+//!
+//! # The file policy
+//!
+//! A file is read with the line rules of [`super::line`], and one more rule
+//! that a stream does not have: the first line that carries data, when it
+//! is a line of column names, must be a right header ([`check_header`]).
+//! A header with an unknown, repeated or missing column is an error that
+//! names the file, the line and the column ([`SourceError::Header`]), found
+//! before the session starts. Every other line that is not a breath is a
+//! [`SourceItem::Malformed`] with its line number and reason: counted and
+//! reported, never the end of the file. `hilbo run --source file:` and
+//! `hilbo estimate` read breaths CSV files with this same policy.
 
 use std::fs::File;
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Seek};
 use std::path::{Path, PathBuf};
 
 use tokio::time::Instant;
@@ -157,6 +170,64 @@ impl<R: BufRead> Iterator for LineItems<R> {
     }
 }
 
+/// The file policy's header rule (see the module documentation): the line
+/// number and the reason when the first line that carries data is a header
+/// with an unknown, repeated or missing column; `None` when it is a right
+/// header, a breath, a malformed data line, or there is none.
+///
+/// ```
+/// use hilbo_lab::source::{check_header, LineError};
+/// let bad = "# cart export\ntime_s,vo2_l_min,vco2_ml_min\n1,900,700\n";
+/// let (line, reason) = check_header(bad.as_bytes(), 4096)?.expect("a header error");
+/// assert_eq!(line, 2);
+/// assert!(matches!(reason, LineError::UnknownHeaderColumn { column: 2, .. }));
+/// assert!(check_header("time_s,vo2,vco2\n1,900,700\n".as_bytes(), 4096)?.is_none());
+/// assert!(check_header("1,900,700\n".as_bytes(), 4096)?.is_none());
+/// # Ok::<(), std::io::Error>(())
+/// ```
+///
+/// # Errors
+/// The reader's IO error.
+pub fn check_header<R: BufRead>(
+    reader: R,
+    max_line_bytes: usize,
+) -> std::io::Result<Option<(u64, super::LineError)>> {
+    match LineItems::new(reader, max_line_bytes).next() {
+        Some(Ok(SourceItem::Malformed {
+            line_number,
+            reason,
+            ..
+        })) if reason.is_header_error() => Ok(Some((line_number, reason))),
+        Some(Err(e)) => Err(e),
+        _ => Ok(None),
+    }
+}
+
+/// Open a replay file and apply [`check_header`]; the file, rewound.
+pub(crate) fn check_file_header(config: &FileReplayConfig) -> Result<File, SourceError> {
+    let open_error = |source| SourceError::Open {
+        path: config.path.clone(),
+        source,
+    };
+    let mut file = File::open(&config.path).map_err(open_error)?;
+    let read_error = |source| SourceError::Read {
+        path: config.path.clone(),
+        line: 0,
+        source,
+    };
+    if let Some((line, reason)) =
+        check_header(BufReader::new(&mut file), config.max_line_bytes).map_err(read_error)?
+    {
+        return Err(SourceError::Header {
+            path: config.path.clone(),
+            line,
+            reason,
+        });
+    }
+    file.rewind().map_err(read_error)?;
+    Ok(file)
+}
+
 /// A file replay source (see the module documentation).
 #[derive(Debug)]
 pub struct FileSource {
@@ -171,15 +242,12 @@ pub struct FileSource {
 }
 
 impl FileSource {
-    /// Open the file.
+    /// Open the file and check its header ([`check_header`]).
     ///
     /// # Errors
-    /// [`SourceError::Open`].
+    /// [`SourceError::Open`], [`SourceError::Header`], [`SourceError::Read`].
     pub fn open(config: &FileReplayConfig) -> Result<Self, SourceError> {
-        let file = File::open(&config.path).map_err(|source| SourceError::Open {
-            path: config.path.clone(),
-            source,
-        })?;
+        let file = check_file_header(config)?;
         Ok(Self {
             path: config.path.clone(),
             items: LineItems::new(BufReader::new(file), config.max_line_bytes),

@@ -29,6 +29,11 @@
 //!   numbers; `marker` may be a string, a number or `null`.
 //! - Blank lines and lines starting with `#` carry no data and are skipped
 //!   (they are counted in the line numbers).
+//! - A line ends at `\n`; one `\r` right before it (a `\r\n` line end) is
+//!   removed. Any other `\r` makes the line malformed
+//!   ([`LineError::StrayCarriageReturn`]): the CSV reader would take it for a
+//!   line end, so `30,1000,850\rgarbage` would otherwise become a breath and
+//!   lose the rest of the line without a report.
 //!
 //! Every other line becomes [`SourceItem::Malformed`]; nothing is dropped
 //! without a report and a bad line never ends the stream. Values are checked
@@ -244,6 +249,27 @@ pub enum LineError {
     /// The connection closed before the line's newline arrived.
     #[error("the connection closed before this line ended (no newline): it may be cut short")]
     Unterminated,
+    /// A carriage return inside the line (not the `\r` of a `\r\n` line end).
+    #[error(
+        "a carriage return (\\r) at byte {offset} inside the line: a line ends only at \\n (or \\r\\n)"
+    )]
+    StrayCarriageReturn {
+        /// Byte offset of the first `\r`.
+        offset: usize,
+    },
+}
+
+impl LineError {
+    /// Whether the line was read as a header (a line of names) and the
+    /// header is wrong: an unknown, repeated or missing column.
+    pub fn is_header_error(&self) -> bool {
+        matches!(
+            self,
+            LineError::UnknownHeaderColumn { .. }
+                | LineError::RepeatedHeaderColumn { .. }
+                | LineError::IncompleteHeader { .. }
+        )
+    }
 }
 
 /// A line cut from a byte stream.
@@ -462,10 +488,23 @@ impl LineParser {
         self.line_number
     }
 
-    /// Parse one line of text (without its terminator). `None` for a blank,
+    /// Parse one line of text (without its terminator; one `\r` at its
+    /// end, left from a `\r\n` terminator, is removed). `None` for a blank,
     /// comment or header line.
     pub fn parse_line(&mut self, line: &str) -> Option<SourceItem> {
+        self.parse_unterminated(line.strip_suffix('\r').unwrap_or(line))
+    }
+
+    /// [`Self::parse_line`] for a line whose terminator is already removed
+    /// (by the splitter): every `\r` left in it is a stray one.
+    fn parse_unterminated(&mut self, line: &str) -> Option<SourceItem> {
         self.line_number += 1;
+        // A byte-order mark before the first line (spreadsheet exports).
+        let line = if self.line_number == 1 {
+            line.strip_prefix('\u{feff}').unwrap_or(line)
+        } else {
+            line
+        };
         match self.parse_text(line) {
             Ok(Parsed::Skip) => None,
             Ok(Parsed::Breath {
@@ -506,7 +545,7 @@ impl LineParser {
             }
         };
         match String::from_utf8(bytes) {
-            Ok(text) => self.parse_line(&text),
+            Ok(text) => self.parse_unterminated(&text),
             Err(e) => {
                 self.line_number += 1;
                 let offset = e.utf8_error().valid_up_to();
@@ -525,6 +564,11 @@ impl LineParser {
     }
 
     fn parse_text(&mut self, line: &str) -> Result<Parsed, LineError> {
+        // The CSV reader (and JSON's whitespace rule) would take a `\r` for a
+        // line end and drop what follows it unreported.
+        if let Some(offset) = line.find('\r') {
+            return Err(LineError::StrayCarriageReturn { offset });
+        }
         let text = line.trim();
         if text.is_empty() || text.starts_with('#') {
             return Ok(Parsed::Skip);

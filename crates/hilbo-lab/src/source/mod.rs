@@ -38,7 +38,7 @@ use std::time::Duration;
 
 use tokio::time::Instant;
 
-pub use file::{FileReplayConfig, FileSource, read_items};
+pub use file::{FileReplayConfig, FileSource, LineItems, check_header, read_items};
 pub use line::{DEFAULT_MAX_LINE_BYTES, Field, LineError, LineParser, LineSplitter, RawLine};
 pub use tcp::{TcpSource, TcpSourceConfig};
 
@@ -150,6 +150,18 @@ pub enum SourceError {
         #[source]
         source: std::io::Error,
     },
+    /// The replay file's header line (its first line with data, when that
+    /// is a line of column names) names an unknown, repeated or missing
+    /// column.
+    #[error("the breath file {}, line {line}: {reason}", path.display())]
+    Header {
+        /// The path.
+        path: PathBuf,
+        /// The header's line number (1-based).
+        line: u64,
+        /// What is wrong, naming the column.
+        reason: LineError,
+    },
     /// Reading the replay file failed.
     #[error("reading the breath file {} failed after line {line}: {source}", path.display())]
     Read {
@@ -247,6 +259,21 @@ impl SourceSpec {
             ));
         }
         Err(SourceSpecError::Unknown(t.to_string()))
+    }
+}
+
+impl SourceSpec {
+    /// Check what can be checked before a session starts: a replay file
+    /// exists and its header is right (see [`check_header`]). A TCP or
+    /// virtual source has nothing to check here.
+    ///
+    /// # Errors
+    /// [`SourceError::Open`], [`SourceError::Read`], [`SourceError::Header`].
+    pub fn check_input(&self) -> Result<(), SourceError> {
+        match self {
+            SourceSpec::File(config) => file::check_file_header(config).map(|_| ()),
+            _ => Ok(()),
+        }
     }
 }
 

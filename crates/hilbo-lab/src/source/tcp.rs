@@ -11,14 +11,23 @@
 //!   [`SourceOptions::allow_remote`](super::SourceOptions) (the command line
 //!   exposes it as an explicit flag). Port 0 picks a free port;
 //!   [`TcpSource::local_addr`] tells which.
-//! - **One bridge at a time; reconnects accepted.** A new connection
-//!   *replaces* the current one: a bridge that crashed or lost its network
-//!   may leave a half-open connection behind that would otherwise block its
-//!   own restart. The complete lines already read from the old connection are delivered
-//!   first,
-//!   then [`SourceItem::Disconnected`] for it, then
-//!   [`SourceItem::Connected`] for the new one. Each connection has its own
-//!   line numbers and its own header state.
+//! - **One bridge at a time; reconnects accepted; no line lost.** A new
+//!   connection *replaces* the current one: a bridge that crashed or lost
+//!   its network may leave a half-open connection behind that would
+//!   otherwise block its own restart. The old connection is first *drained*:
+//!   it is read on until it closes or has sent nothing for [`DRAIN_QUIET`]
+//!   (200 ms), so every line that reached hilbo's socket is read and
+//!   delivered, and the bytes after its last newline are reported as
+//!   [`LineError::Unterminated`](super::LineError::Unterminated). Then comes
+//!   [`SourceItem::Disconnected`] for it (its reason says how many lines
+//!   were read after the new connection arrived), then
+//!   [`SourceItem::Connected`] for the new one, whose lines wait in its
+//!   socket meanwhile (nothing of it is lost either). The items of the two
+//!   connections never interleave. Each connection has its own line numbers
+//!   and its own header state. An old connection that never pauses is read
+//!   for at most [`DRAIN_MAX`] (30 s); the reason of its `Disconnected`
+//!   then says that bytes it sent later were not read (the bridge sees its
+//!   connection reset).
 //! - **Lines.** At most [`SourceOptions::max_line_bytes`](super::SourceOptions)
 //!   bytes; a longer line is reported as malformed and skipped up to its
 //!   newline. Bytes after the last newline when a connection closes are
@@ -48,6 +57,13 @@ use super::{
 
 /// Items buffered between the socket and the session.
 pub const QUEUE_CAPACITY: usize = 1024;
+
+/// A replaced connection is read until it has sent nothing for this long
+/// (see the module documentation).
+pub const DRAIN_QUIET: Duration = Duration::from_millis(200);
+
+/// The longest a replaced connection that keeps sending is read on.
+pub const DRAIN_MAX: Duration = Duration::from_secs(30);
 
 /// A checked `tcp://` source address.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -265,7 +281,12 @@ async fn read_connection(
             biased;
             changed = stop.changed() => {
                 match changed {
-                    Ok(()) => break "replaced by a new connection".to_string(),
+                    Ok(()) => {
+                        match drain(&mut stream, &mut splitter, &mut parser, &tx, &monitor, &mut buf).await {
+                            Some(reason) => break reason,
+                            None => return,
+                        }
+                    }
                     // The source was dropped.
                     Err(_) => return,
                 }
@@ -274,10 +295,7 @@ async fn read_connection(
         };
         match read {
             Ok(0) => {
-                if let Some(rest) = splitter.finish() {
-                    lines.push(rest);
-                }
-                if !deliver(&mut lines, &mut parser, &tx, &monitor).await {
+                if !finish(&mut splitter, &mut parser, &tx, &monitor).await {
                     return;
                 }
                 break "closed by the bridge".to_string();
@@ -293,6 +311,70 @@ async fn read_connection(
     };
     monitor.connected(false);
     let _ = tx.send(SourceItem::Disconnected { peer, reason }).await;
+}
+
+/// Read a replaced connection to its end: until it closes, or it has sent
+/// nothing for [`DRAIN_QUIET`], or [`DRAIN_MAX`] has passed. Every line read
+/// is delivered, and the bytes after its last newline are reported as
+/// [`LineError::Unterminated`](super::LineError::Unterminated). Returns the
+/// reason for the `Disconnected` item; `None` when the session has gone.
+async fn drain(
+    stream: &mut TcpStream,
+    splitter: &mut LineSplitter,
+    parser: &mut LineParser,
+    tx: &mpsc::Sender<SourceItem>,
+    monitor: &ActivityMonitor,
+    buf: &mut [u8],
+) -> Option<String> {
+    let start = tokio::time::Instant::now();
+    let deadline = start + DRAIN_MAX;
+    let lines_before = parser.line_number();
+    let mut lines = Vec::new();
+    let outcome = loop {
+        let now = tokio::time::Instant::now();
+        if now >= deadline {
+            break format!(
+                "replaced by a new connection; still sending after {} s of draining, so bytes sent later were not read",
+                DRAIN_MAX.as_secs()
+            );
+        }
+        let wait = DRAIN_QUIET.min(deadline - now);
+        match tokio::time::timeout(wait, stream.read(buf)).await {
+            Err(_) if wait == DRAIN_QUIET => {
+                break "replaced by a new connection (read to its end first)".to_string();
+            }
+            Err(_) => continue,
+            Ok(Ok(0)) => {
+                break "replaced by a new connection, then closed by the bridge (read to its end first)"
+                    .to_string();
+            }
+            Ok(Ok(n)) => {
+                splitter.push(&buf[..n], &mut lines);
+                if !deliver(&mut lines, parser, tx, monitor).await {
+                    return None;
+                }
+            }
+            Ok(Err(e)) => break format!("replaced by a new connection; read error: {e}"),
+        }
+    };
+    if !finish(splitter, parser, tx, monitor).await {
+        return None;
+    }
+    let drained = parser.line_number() - lines_before;
+    Some(format!(
+        "{outcome}; {drained} line(s) read after the new connection arrived"
+    ))
+}
+
+/// End of a connection: the bytes after the last newline, reported.
+async fn finish(
+    splitter: &mut LineSplitter,
+    parser: &mut LineParser,
+    tx: &mpsc::Sender<SourceItem>,
+    monitor: &ActivityMonitor,
+) -> bool {
+    let mut lines: Vec<super::RawLine> = splitter.finish().into_iter().collect();
+    deliver(&mut lines, parser, tx, monitor).await
 }
 
 /// Parse and send the cut lines; `false` when the session has gone.

@@ -357,6 +357,52 @@ fn splitter_limit_is_inclusive_and_ignores_cr() {
     assert!(matches!(out[1], RawLine::TooLong { len: 6, .. }));
 }
 
+#[test]
+fn a_stray_carriage_return_is_malformed_but_crlf_is_not() {
+    let mut p = LineParser::new();
+    match p.parse_line("30,1000,850\rgarbage") {
+        Some(SourceItem::Malformed { line, reason, .. }) => {
+            assert_eq!(line, "30,1000,850\rgarbage");
+            assert_eq!(reason, LineError::StrayCarriageReturn { offset: 11 });
+            assert!(reason.to_string().contains("carriage return"), "{reason}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // JSON would take the CR for whitespace.
+    assert_eq!(
+        reason(p.parse_line("{\"t\":1,\"vo2\":900,\"vco2\":700}\r ")),
+        LineError::StrayCarriageReturn { offset: 28 }
+    );
+    // A CRLF line end (the CR before the newline) is removed by the splitter.
+    let mut s = LineSplitter::new(64);
+    let mut out = Vec::new();
+    s.push(b"30,1000,850\r\n31,1000,850\r\r\n", &mut out);
+    assert_eq!(
+        breath(p.parse_raw(out.remove(0), false)),
+        (30.0, 1000.0, 850.0, None)
+    );
+    assert_eq!(
+        reason(p.parse_raw(out.remove(0), false)),
+        LineError::StrayCarriageReturn { offset: 11 }
+    );
+    // A byte-order mark before the first line is not part of the header.
+    let mut p = LineParser::new();
+    assert_eq!(p.parse_line("\u{feff}vco2,t,vo2"), None);
+    assert_eq!(
+        breath(p.parse_line("850,1,1000")),
+        (1.0, 1000.0, 850.0, None)
+    );
+}
+
+#[test]
+fn header_errors_are_told_apart() {
+    assert!(reason(parse_one("time_s,vo2_l_min,vco2")).is_header_error());
+    assert!(reason(parse_one("time_s,vo2,vo2")).is_header_error());
+    assert!(reason(parse_one("time_s,vo2")).is_header_error());
+    assert!(!reason(parse_one("12,abc,800")).is_header_error());
+    assert!(!reason(parse_one("1,2")).is_header_error());
+}
+
 proptest! {
     /// Whatever the chunking, the splitter returns the same lines.
     #[test]
@@ -588,6 +634,67 @@ async fn tcp_source_end_to_end_with_reconnects() {
     assert_eq!(activity.connections, 3);
     assert_eq!(activity.breaths, 4);
     assert!(activity.connected);
+}
+
+#[tokio::test]
+async fn a_replaced_connection_is_read_to_its_end_first() {
+    let config = TcpSourceConfig::parse("tcp://127.0.0.1:0").unwrap();
+    let mut source = TcpSource::bind(&config).await.unwrap();
+    let addr = source.local_addr();
+    let mut a = TcpStream::connect(addr).await.unwrap();
+    let a_addr = a.local_addr().unwrap();
+    assert_eq!(
+        next(&mut source).await,
+        SourceItem::Connected { peer: a_addr }
+    );
+    // More lines than the queue holds, so that most of them are still in
+    // the socket when B arrives; the last one without its newline.
+    let n = 3 * super::tcp::QUEUE_CAPACITY;
+    let mut text: String = (0..n).map(|i| format!("{i},1000,850\n")).collect();
+    text.push_str("99999,10");
+    a.write_all(text.as_bytes()).await.unwrap();
+    let mut b = TcpStream::connect(addr).await.unwrap();
+    let b_addr = b.local_addr().unwrap();
+    b.write_all(b"100000,1000,850\n").await.unwrap();
+    // Every line of A, in order, before anything of B.
+    for i in 0..n {
+        match next(&mut source).await {
+            SourceItem::Breath {
+                line_number,
+                time_s,
+                ..
+            } => {
+                assert_eq!(line_number, i as u64 + 1);
+                assert_eq!(time_s, i as f64);
+            }
+            other => panic!("line {i} of A: {other:?}"),
+        }
+    }
+    // A's unfinished line is reported, not used and not lost silently.
+    assert_eq!(
+        reason(Some(next(&mut source).await)),
+        LineError::Unterminated
+    );
+    match next(&mut source).await {
+        SourceItem::Disconnected { peer, reason } => {
+            assert_eq!(peer, a_addr);
+            assert!(reason.contains("replaced by a new connection"), "{reason}");
+            assert!(reason.contains("line(s) read after"), "{reason}");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(
+        next(&mut source).await,
+        SourceItem::Connected { peer: b_addr }
+    );
+    assert_eq!(
+        breath(Some(next(&mut source).await)),
+        (100000.0, 1000.0, 850.0, None)
+    );
+    let activity = source.activity();
+    assert_eq!(activity.breaths, n as u64 + 1);
+    assert_eq!(activity.malformed, 1);
+    drop(a);
 }
 
 #[tokio::test]

@@ -9,7 +9,16 @@
 //! condition is not the first, the same estimator first runs over the
 //! previous condition, and its final estimate is the start value `c0` of the
 //! chosen one (as in a live session). `--tune` fits the UKF's measurement and
-//! process noise to the other conditions of the file first.
+//! process noise to the other conditions of the file first, on at most
+//! [`MAX_TUNE_BREATHS`] breaths (the conditions nearest the chosen one
+//! first), so that its time is bounded whatever the file's length.
+//!
+//! The file is read by [`hilbo_lab::breaths`], with the same breath-line
+//! parser and rejection policy as `hilbo run --source file:`: a row that
+//! cannot be read is skipped and reported (count, row number and reason, on
+//! standard error, in the text output and in `--json` as `malformed` and
+//! `malformed_rows`); a wrong header or missing column is an error naming
+//! the file and the column.
 
 use std::path::{Path, PathBuf};
 
@@ -22,7 +31,7 @@ use hilbo_core::estimate::{
     FixedTauLeastSquares, LeastSquaresConfig, MetabolicUkf, MetabolicUkfConfig, QualityReport,
     Recording, ScalarKalman, ScalarKalmanConfig, TuneConfig, WindowMean, WindowMeanConfig, tune,
 };
-use hilbo_lab::breaths::{BreathFormat, Condition, read_breaths, split_conditions};
+use hilbo_lab::breaths::{BreathFormat, Condition, RejectedRow, read_breaths, split_conditions};
 use serde::Serialize;
 
 /// Which estimator to run.
@@ -51,6 +60,12 @@ pub enum FormatArg {
     Parvo,
 }
 
+/// The most accepted breaths `--tune` fits the noise to.
+pub const MAX_TUNE_BREATHS: usize = 10_000;
+
+/// The most rejected rows listed (all are counted).
+const MAX_LISTED_ROWS: usize = 100;
+
 /// Energy equation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum EnergyArg {
@@ -75,7 +90,10 @@ pub struct Args {
     #[arg(long, value_name = "K")]
     pub condition: Option<String>,
     /// Fit the UKF's measurement and process noise to the other conditions
-    /// of the file (one-step predictive likelihood) before estimating.
+    /// of the file (one-step predictive likelihood) before estimating. It
+    /// uses at most 10,000 accepted breaths, from the conditions nearest the
+    /// chosen one, so it takes seconds whatever the file's length; a
+    /// spinner on standard error shows it working.
     #[arg(long)]
     pub tune: bool,
     /// Write an SVG plot: breaths as power, the estimate with its 90 % band,
@@ -132,6 +150,10 @@ struct Output {
     accepted: usize,
     rejected: std::collections::BTreeMap<String, usize>,
     gaps: usize,
+    /// Rows of the file that could not be read as breaths (all conditions).
+    malformed: usize,
+    /// The first of them, with row number and reason.
+    malformed_rows: Vec<RejectedRow>,
     #[serde(skip_serializing_if = "Option::is_none")]
     tuned: Option<Tuned>,
     trace: Vec<TracePoint>,
@@ -159,6 +181,33 @@ fn samples(cond: &Condition, energy: &EnergyEquation) -> anyhow::Result<Samples>
         samples: out,
         report: filter.report().clone(),
     })
+}
+
+/// The recordings `--tune` fits to: the conditions other than `k`, nearest
+/// first (`k - 1`, `k + 1`, `k - 2`, ...), until `max` breaths; the last one
+/// taken is cut to fit (its first breaths, the transient after the change).
+fn tuning_recordings(all: &[Samples], k: usize, max: usize) -> Vec<Recording> {
+    let mut order: Vec<usize> = (0..all.len()).filter(|&i| i != k).collect();
+    order.sort_by_key(|&i| (i.abs_diff(k), i));
+    let mut out = Vec::new();
+    let mut left = max;
+    for i in order {
+        if left == 0 {
+            break;
+        }
+        let samples = &all[i].samples;
+        let n = samples.len().min(left);
+        // A recording the tuner would skip (fewer than 5) does not count.
+        if n < TuneConfig::default().min_samples {
+            continue;
+        }
+        left -= n;
+        out.push(Recording {
+            samples: samples[..n].to_vec(),
+            previous: None,
+        });
+    }
+    out
 }
 
 /// An estimator whose scale-dependent defaults follow the level `level`.
@@ -258,7 +307,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         FormatArg::Cosmed => Some(BreathFormat::CosmedXlsx),
         FormatArg::Parvo => Some(BreathFormat::ParvoCsv),
     };
-    let breaths = read_breaths(path, format)?;
+    let recording = read_breaths(path, format)?;
+    let breaths = recording.breaths;
+    let malformed = recording.rejected.len();
+    let mut malformed_rows = recording.rejected;
+    malformed_rows.truncate(MAX_LISTED_ROWS);
+    if malformed > 0 {
+        let first: Vec<String> = malformed_rows
+            .iter()
+            .take(3)
+            .map(|r| format!("row {}: {}", r.row, r.reason))
+            .collect();
+        eprintln!(
+            "hilbo estimate: {} row(s) of {} could not be read and were skipped ({}{})",
+            malformed,
+            path.display(),
+            first.join("; "),
+            if malformed > first.len() { "; ..." } else { "" }
+        );
+    }
     let mut energy = EnergyEquation::preset(match args.energy {
         EnergyArg::Brockway => EnergyPreset::Brockway,
         EnergyArg::PeronnetMassicotte => EnergyPreset::PeronnetMassicotte,
@@ -307,21 +374,39 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut ukf_config = MetabolicUkfConfig::default();
     let mut tuned: Option<TuneResult> = None;
     if args.tune {
-        let recordings: Vec<Recording> = all
+        let recordings = tuning_recordings(&all, k, MAX_TUNE_BREATHS);
+        let used: usize = recordings.iter().map(|r| r.samples.len()).sum();
+        let available: usize = all
             .iter()
             .enumerate()
             .filter(|(i, _)| *i != k)
-            .map(|(_, s)| Recording {
-                samples: s.samples.clone(),
-                previous: None,
-            })
-            .collect();
-        let r = tune(&ukf_config, &recordings, &TuneConfig::default()).with_context(|| {
+            .map(|(_, s)| s.samples.len())
+            .sum();
+        let spinner = indicatif::ProgressBar::new_spinner();
+        spinner.set_message(format!(
+            "tuning the UKF noise on {used} breath(s) of {} condition(s){}",
+            recordings.len(),
+            if used < available {
+                format!(" (of {available}; at most {MAX_TUNE_BREATHS} are used)")
+            } else {
+                String::new()
+            }
+        ));
+        spinner.enable_steady_tick(std::time::Duration::from_millis(120));
+        let started = std::time::Instant::now();
+        let r = tune(&ukf_config, &recordings, &TuneConfig::default());
+        spinner.finish_and_clear();
+        let r = r.with_context(|| {
             format!(
                 "{}: --tune needs other conditions with at least 5 usable breaths",
                 path.display()
             )
         })?;
+        eprintln!(
+            "hilbo estimate: tuned on {used} breath(s) of {} condition(s) in {:.1} s",
+            r.recordings,
+            started.elapsed().as_secs_f64()
+        );
         ukf_config = r.config;
         tuned = Some(r);
     }
@@ -364,6 +449,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|(r, n)| (r.as_str().to_owned(), *n))
             .collect(),
         gaps: chosen.report.gaps.len(),
+        malformed,
+        malformed_rows,
         tuned: tuned.as_ref().map(|r| Tuned {
             measurement_cv: r.config.measurement_cv,
             drift_cv_per_min: r.config.drift_cv_per_min,
@@ -413,6 +500,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
         if out.gaps > 0 {
             println!("gaps longer than 30 s: {}", out.gaps);
+        }
+        if let Some(first) = out.malformed_rows.first() {
+            println!(
+                "rows not read: {} (first: row {}: {})",
+                out.malformed, first.row, first.reason
+            );
         }
         if let Some(t) = &out.tuned {
             println!(

@@ -239,6 +239,7 @@ fn plan(args: &Args) -> anyhow::Result<Plan> {
     .with_context(|| format!("--source {source_text}"))?;
     // A bad config or source is reported as such, before the journal.
     config.clone().check()?;
+    source.check_input()?;
     if !resume && journal.exists() {
         anyhow::bail!(
             "the journal {} exists already: pass --resume {} to continue it, or another --journal",

@@ -1,0 +1,1 @@
+<row r="0"><c r="A0"><v>1</v></c></row><row r="2"><c r="ZZZZZZ2"><v>1</v></c></row>

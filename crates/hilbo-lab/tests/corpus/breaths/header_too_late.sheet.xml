@@ -1,0 +1,1 @@
+<row r="1"><c r="A1" t="inlineStr"><is><t>ID</t></is></c></row><row r="12"><c r="B12" t="inlineStr"><is><t>t</t></is></c><c r="C12" t="inlineStr"><is><t>VO2</t></is></c><c r="D12" t="inlineStr"><is><t>VCO2</t></is></c></row><row r="13"><c r="B13"><v>0.0001</v></c><c r="C13"><v>900</v></c><c r="D13"><v>760</v></c></row>

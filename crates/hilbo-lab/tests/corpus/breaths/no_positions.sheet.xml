@@ -1,0 +1,1 @@
+<row><c t="inlineStr"><is><t>t</t></is></c><c t="inlineStr"><is><t>VO2</t></is></c><c t="inlineStr"><is><t>VCO2</t></is></c></row><row><c><v>0.0001</v></c><c><v>900</v></c><c><v>760</v></c></row>

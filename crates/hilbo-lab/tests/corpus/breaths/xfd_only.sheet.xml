@@ -1,0 +1,1 @@
+<row r="1048576"><c r="XFD1048576" t="inlineStr"><is><t>x</t></is></c></row>
