@@ -237,6 +237,7 @@ fn plan(args: &Args) -> anyhow::Result<Plan> {
         Some(path) if !resume => e.in_file(path),
         _ => e,
     })?;
+    source.check_input()?;
     if !resume && journal.exists() {
         anyhow::bail!(
             "the journal {} exists already: pass --resume {} to continue it, or another --journal",
