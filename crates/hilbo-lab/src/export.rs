@@ -34,7 +34,11 @@
 //! # CSV
 //!
 //! [`SessionExport::write_csv`] writes `evaluations.csv`, `proposals.csv`,
-//! `breaths.csv`, `decisions.csv`, `summary.csv` (`key,value` rows of the
+//! `breaths.csv` (every breath, a rejected one with its reason),
+//! `malformed.csv` (every source line that was not a breath, with its line
+//! number and reason), `device_commands.csv` (every command, `sent` meaning
+//! the link took it, not that it arrived), `decisions.csv`, `summary.csv`
+//! (`key,value` rows of the
 //! summary flattened to dotted keys) and, with a validation phase,
 //! `validation.csv`. Settings are one column per parameter, named after the
 //! space's parameters; a missing number is an empty field.
@@ -53,7 +57,7 @@ use crate::engine::{
     Action, CurrentEvaluation, DecisionRecord, Engine, EngineError, EvaluationRecord, Event, Phase,
     Proposer, Summary,
 };
-use crate::journal::{BreathVerdict, Journal, JournalError, JournalInfo};
+use crate::journal::{BreathVerdict, Journal, JournalError, JournalInfo, WalState};
 
 /// Why a journal could not be exported.
 #[derive(Debug, thiserror::Error)]
@@ -101,6 +105,10 @@ pub struct ExportHeader {
     pub parameters: Vec<String>,
     /// Unit of the costs (`W` or `W/kg`).
     pub unit: String,
+    /// What the write-ahead log held when the journal was read (after a
+    /// crash the last events live there; `damage` lists signs that some
+    /// were lost).
+    pub wal: WalState,
 }
 
 /// A finished evaluation.
@@ -204,6 +212,50 @@ pub struct ExportDecision {
     pub record: DecisionRecord,
 }
 
+/// A line of the breath source that was not a breath.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ExportMalformed {
+    /// The event that journaled it.
+    pub event_seq: u64,
+    /// Session time of the event (s).
+    pub time_s: f64,
+    /// Its line number in the source (1-based; per connection for TCP),
+    /// when the journal names it.
+    pub line_number: Option<u64>,
+    /// The line (an overlong line is cut and ends in `...`).
+    pub line: String,
+    /// Why it is not a breath.
+    pub reason: String,
+}
+
+impl ExportMalformed {
+    /// Split a journaled reason `line N: why` into its line number and why.
+    fn split(reason: &str) -> (Option<u64>, String) {
+        reason
+            .strip_prefix("line ")
+            .and_then(|r| r.split_once(": "))
+            .and_then(|(n, why)| n.parse().ok().map(|n| (Some(n), why.to_string())))
+            .unwrap_or_else(|| (None, reason.to_string()))
+    }
+}
+
+/// A command sent to the device (or that failed).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ExportDeviceCommand {
+    /// The event whose handling sent it.
+    pub event_seq: u64,
+    /// Session time (s).
+    pub time_s: f64,
+    /// Whether the link took the command for sending. This is not a
+    /// confirmation of arrival: UDP has none, so a command sent to a closed
+    /// port counts as sent.
+    pub sent: bool,
+    /// The command (`"zero_assistance"` or `{"assist": ...}`).
+    pub command: serde_json::Value,
+    /// The link's error, when it failed.
+    pub error: Option<String>,
+}
+
 /// An alarm.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ExportAlarm {
@@ -233,8 +285,13 @@ pub struct SessionExport {
     /// For an unfinished session: the evaluation being measured at its last
     /// event.
     pub in_progress: Option<CurrentEvaluation>,
-    /// Every breath, accepted or rejected.
+    /// Every breath, accepted or rejected (with the reason).
     pub breaths: Vec<ExportBreath>,
+    /// Every line of the source that was not a breath, with its line number
+    /// and reason.
+    pub malformed: Vec<ExportMalformed>,
+    /// Every command sent (or failed) to the device.
+    pub device_commands: Vec<ExportDeviceCommand>,
     /// Every stopping decision.
     pub decisions: Vec<ExportDecision>,
     /// The alarms.
@@ -271,6 +328,7 @@ impl SessionExport {
                 .map(|p| p.name().to_string())
                 .collect(),
             unit: checked.energy().unit().to_string(),
+            wal: journal.wal().clone(),
         };
         let records: Vec<EvaluationRecord> = journal
             .evaluations::<EvaluationRecord>()?
@@ -355,6 +413,41 @@ impl SessionExport {
                 _ => None,
             })
             .collect();
+        let malformed = events
+            .iter()
+            .filter_map(|e| match &e.event {
+                Event::Malformed { line, reason } => {
+                    let (line_number, reason) = ExportMalformed::split(reason);
+                    Some(ExportMalformed {
+                        event_seq: e.seq,
+                        time_s: e.session_time_s,
+                        line_number,
+                        line: line.clone(),
+                        reason,
+                    })
+                }
+                _ => None,
+            })
+            .collect();
+        let device_commands = journal
+            .device_commands::<serde_json::Value>()?
+            .into_iter()
+            .map(|r| ExportDeviceCommand {
+                event_seq: r.event_seq,
+                time_s: r.session_time_s,
+                sent: r.delivered,
+                command: r
+                    .payload
+                    .get("command")
+                    .cloned()
+                    .unwrap_or(serde_json::Value::Null),
+                error: r
+                    .payload
+                    .get("error")
+                    .and_then(|e| e.as_str())
+                    .map(str::to_string),
+            })
+            .collect();
         let alarms = journal
             .alarms::<serde_json::Value>()?
             .into_iter()
@@ -400,6 +493,8 @@ impl SessionExport {
             partial_summary,
             in_progress,
             breaths,
+            malformed,
+            device_commands,
             decisions,
             alarms,
             config: raw,
@@ -516,6 +611,39 @@ impl SessionExport {
             ]
         });
         written.push(write_table(dir, "breaths.csv", &head, rows)?);
+
+        let head: Vec<String> = ["event_seq", "time_s", "line_number", "reason", "line"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let rows = self.malformed.iter().map(|m| {
+            vec![
+                m.event_seq.to_string(),
+                m.time_s.to_string(),
+                m.line_number.map(|n| n.to_string()).unwrap_or_default(),
+                m.reason.clone(),
+                m.line.clone(),
+            ]
+        });
+        written.push(write_table(dir, "malformed.csv", &head, rows)?);
+
+        let head: Vec<String> = ["event_seq", "time_s", "sent", "command", "error"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let rows = self.device_commands.iter().map(|c| {
+            vec![
+                c.event_seq.to_string(),
+                c.time_s.to_string(),
+                c.sent.to_string(),
+                match &c.command {
+                    serde_json::Value::String(s) => s.clone(),
+                    other => other.to_string(),
+                },
+                c.error.clone().unwrap_or_default(),
+            ]
+        });
+        written.push(write_table(dir, "device_commands.csv", &head, rows)?);
 
         let head: Vec<String> = [
             "event_seq",

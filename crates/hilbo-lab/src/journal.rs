@@ -31,7 +31,7 @@
 //! | `decisions` | `(event_seq, ordinal)` | `session_time_s`, `evaluation`, `stop` | JSON |
 //! | `evaluations` | `(event_seq, ordinal)` | `evaluation`, `start_s`, `end_s` | JSON |
 //! | `proposals` | `(event_seq, ordinal)` | `session_time_s`, `evaluation`, `proposer` | JSON |
-//! | `device_commands` | `(event_seq, ordinal)` | `session_time_s`, `delivered` | JSON |
+//! | `device_commands` | `(event_seq, ordinal)` | `session_time_s`, `delivered` (sent: the link took it; not a receipt) | JSON |
 //! | `alarms` | `(event_seq, ordinal)` | `session_time_s`, `kind`, `message` | JSON |
 //! | `session_summary` | one row | `event_seq` | JSON |
 //!
@@ -69,6 +69,51 @@
 //! commits), about 100 000 breaths per second in batches of 100, and about
 //! 500 events per second with `FULL`. Per-event commits are therefore fast
 //! enough for live sessions and ordinary replays; batches are for bulk work.
+//!
+//! # Creation
+//!
+//! [`Journal::create`] builds the journal under a hidden temporary name
+//! beside it (`.NAME.partial-PID-TAG`), commits the schema and the header
+//! there, closes it and only then gives it its name (a hard link, which
+//! never replaces a file; a rename where the file system has no links). A
+//! process killed at any moment of the creation therefore leaves either no
+//! journal at the path or a complete one with no events, which `--resume`
+//! continues as a fresh session. A kill between the link and the removal of
+//! the temporary name leaves that hidden file behind; it is a copy of the
+//! empty journal and may be deleted. A file at the path with no hilbo mark
+//! and no table (an empty file, as older versions could leave) is reported
+//! as [`JournalError::Incomplete`]; [`Journal::discard_incomplete`] replaces
+//! it, and `hilbo run --journal` does so, saying it on standard error.
+//!
+//! # After a crash: the write-ahead log
+//!
+//! Commits go to the log `NAME-wal` first; SQLite folds the log into
+//! `NAME` at checkpoints (every 1000 pages) and when the last connection
+//! closes, which then removes the log and its index `NAME-shm`. After a
+//! crash (`kill -9`, a power loss) the last events live only in `NAME-wal`:
+//! a copy of `NAME` alone lacks them. [`Journal::checkpoint`] folds the log
+//! in (`hilbo export --checkpoint`), and [`Journal::open`] (every resume)
+//! does so once the journal has passed its checks.
+//!
+//! # Damaged journals
+//!
+//! Before [`Journal::open`] writes anything, it checks the journal on a
+//! read-only connection: SQLite's `PRAGMA integrity_check`, the event
+//! sequence (1..=n, no gaps), that no derived row names an event beyond the
+//! last one, and the write-ahead log itself, read byte by byte before
+//! SQLite's recovery: SQLite's frame checksums make a torn or damaged log look like a shorter
+//! one, so a flipped bit or a truncation would otherwise silently cut the
+//! session short. A log frame that is intact *after* the point where
+//! SQLite's recovery stops, or a `-shm` index (left by a writer that did not
+//! close) that counts more committed frames than can be read, shows that
+//! committed events were lost. Any of these refuses the journal with
+//! [`JournalError::Damaged`], naming each problem and how many events can
+//! still be read; the `.sqlite`, `-wal` and `-shm` files are left byte for
+//! byte as they were (readers open the index with `readonly_shm`, so that
+//! even `hilbo export` before a resume does not erase what it says).
+//! [`Journal::open_read_only`] reports the same log findings in
+//! [`Journal::wal`] without refusing, so that `hilbo export` can show what
+//! was recovered with a warning.
 //!
 //! # Derived rows on resume
 //!
@@ -349,6 +394,72 @@ pub enum JournalError {
         /// The path.
         path: PathBuf,
     },
+    /// [`Journal::open`] found damage and refused to write into the journal
+    /// (it was not modified).
+    #[error(
+        "refusing to write into the journal {}: {}; {events_readable} events can still be read (`hilbo export` shows them); the file was left unchanged",
+        path.display(),
+        problems.join("; ")
+    )]
+    Damaged {
+        /// The path.
+        path: PathBuf,
+        /// What is wrong, each in words.
+        problems: Vec<String>,
+        /// Events that can be read.
+        events_readable: u64,
+    },
+    /// The file at the path is an SQLite shell whose creation never
+    /// committed its header (the process was killed while creating it).
+    #[error(
+        "{} has no complete journal header: it was being created when its process ended, and holds nothing; start afresh with `hilbo run --journal {}` (the empty file is replaced)",
+        path.display(),
+        path.display()
+    )]
+    Incomplete {
+        /// The path.
+        path: PathBuf,
+    },
+    /// A checkpoint could not fold the whole log in (another connection
+    /// holds the journal).
+    #[error("journal {}: the write-ahead log could not be folded in (another process has the journal open)", path.display())]
+    CheckpointBusy {
+        /// The path.
+        path: PathBuf,
+    },
+}
+
+/// What a path holds, as far as creating or resuming a journal is
+/// concerned ([`Journal::probe`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum JournalFile {
+    /// Nothing is at the path.
+    Missing,
+    /// An empty file, or an SQLite file with no table and no hilbo mark: a
+    /// creation that was killed before its header was committed. Nothing was
+    /// recorded in it; it is safe to replace.
+    Incomplete,
+    /// Anything else (a journal, a damaged journal, another file).
+    Present,
+}
+
+/// What was found in the journal's write-ahead log (`-wal`) when it was
+/// opened (see the module documentation, "After a crash").
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct WalState {
+    /// Bytes in the `-wal` file at opening (0: none; all data is in the
+    /// `.sqlite` file).
+    pub wal_bytes: u64,
+    /// Frames of the log SQLite reads (the pages of committed transactions
+    /// not yet folded into the `.sqlite` file).
+    pub frames_recovered: u64,
+    /// Complete frames in the `-wal` file (more than `frames_recovered`
+    /// after a kill in the middle of a commit, or with frames of an earlier
+    /// generation of the log).
+    pub frames_in_file: u64,
+    /// Signs that committed data was lost from the log (empty: none).
+    pub damage: Vec<String>,
 }
 
 /// How hard a commit pushes data to the disk (see the module documentation).
@@ -502,7 +613,9 @@ pub struct DeviceCommandRow<P> {
     pub event_seq: u64,
     /// Session time (s).
     pub session_time_s: f64,
-    /// Whether the link accepted it (false: refused or failed).
+    /// Whether the link took it for sending (false: refused or failed). It
+    /// is stored in the `delivered` column and shown as "sent": it does not
+    /// confirm arrival (UDP has no receipt).
     pub delivered: bool,
     /// The command, the acknowledgement or the error, ...
     pub payload: P,
@@ -548,8 +661,10 @@ pub struct JournalSummary {
     pub evaluations: u64,
     /// Proposals per proposer.
     pub proposals_by_proposer: BTreeMap<String, u64>,
-    /// Device commands delivered.
-    pub device_commands_delivered: u64,
+    /// Device commands sent: the link took them (the `delivered` column).
+    /// Not a confirmation of arrival: UDP has none.
+    #[serde(alias = "device_commands_delivered")]
+    pub device_commands_sent: u64,
     /// Device commands refused or failed.
     pub device_commands_failed: u64,
     /// Alarms per kind.
@@ -607,6 +722,7 @@ pub struct Journal {
     in_batch: bool,
     read_only: bool,
     cursors: [(u64, u64); Table::ALL],
+    wal: WalState,
 }
 
 fn now_unix_ms() -> i64 {
@@ -645,9 +761,82 @@ fn encode<T: Serialize + ?Sized>(what: &'static str, value: &T) -> Result<String
 }
 
 fn wal_path(path: &Path) -> PathBuf {
+    sibling(path, "-wal")
+}
+
+fn sibling(path: &Path, suffix: &str) -> PathBuf {
     let mut name = path.as_os_str().to_os_string();
-    name.push("-wal");
+    name.push(suffix);
     PathBuf::from(name)
+}
+
+/// `file:PATH?QUERY`, the path percent-encoded (SQLite, "URI Filenames").
+fn sqlite_uri(path: &Path, query: &str) -> String {
+    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    let mut uri = String::from("file:");
+    for b in absolute.as_os_str().as_encoded_bytes() {
+        match b {
+            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'/' | b'-' | b'_' | b'.' | b'~' => {
+                uri.push(char::from(*b))
+            }
+            _ => uri.push_str(&format!("%{b:02X}")),
+        }
+    }
+    uri.push('?');
+    uri.push_str(query);
+    uri
+}
+
+/// The temporary name a journal is built under: a hidden file beside it,
+/// unique to the process and the call.
+fn partial_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "journal".into());
+    let tag: u32 = rand::random();
+    path.with_file_name(format!(".{name}.partial-{}-{tag:08x}", std::process::id()))
+}
+
+/// Remove a half-built file and its log and index.
+fn remove_with_log(path: &Path) {
+    let _ = std::fs::remove_file(path);
+    let _ = std::fs::remove_file(wal_path(path));
+    let _ = std::fs::remove_file(sibling(path, "-shm"));
+}
+
+/// Give the built file `temp` the name `path`, never replacing a file
+/// there: a hard link (atomic, fails if the name is taken), or on a file
+/// system without hard links a rename after checking the name is free.
+fn publish(temp: &Path, path: &Path) -> Result<(), JournalError> {
+    match std::fs::hard_link(temp, path) {
+        Ok(()) => {
+            let _ = std::fs::remove_file(temp);
+            Ok(())
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+            Err(JournalError::AlreadyExists {
+                path: path.to_path_buf(),
+            })
+        }
+        Err(_) if std::fs::symlink_metadata(path).is_ok() => Err(JournalError::AlreadyExists {
+            path: path.to_path_buf(),
+        }),
+        Err(_) => std::fs::rename(temp, path).map_err(|source| JournalError::Io {
+            path: path.to_path_buf(),
+            source,
+        }),
+    }
+}
+
+/// `fsync` the folder holding `path`, so that its new name survives a power
+/// loss.
+fn sync_parent(path: &Path) -> std::io::Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    std::fs::File::open(dir)?.sync_all()
 }
 
 impl Journal {
@@ -686,38 +875,74 @@ impl Journal {
         if wal.exists() {
             return Err(JournalError::StaleLog { path, wal });
         }
-        // Claim the path atomically: a journal is never overwritten, even by
-        // a concurrent create.
+        if std::fs::symlink_metadata(&path).is_ok() {
+            return Err(JournalError::AlreadyExists { path });
+        }
+        // Build the journal under a temporary name and publish it whole: the
+        // path never holds a journal without its header, whenever the
+        // process dies.
+        let temp = partial_path(&path);
         match std::fs::OpenOptions::new()
             .write(true)
             .create_new(true)
-            .open(&path)
+            .open(&temp)
         {
             Ok(_) => {}
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                return Err(JournalError::AlreadyExists { path });
-            }
             Err(source) => return Err(JournalError::Io { path, source }),
         }
-        let result = Self::initialise(&path, config_json, meta, options);
-        if result.is_err() {
-            // The file is ours and half-written: remove it so that a retry
-            // is not refused. Removal errors leave the original error visible.
-            let _ = std::fs::remove_file(&path);
-            let _ = std::fs::remove_file(wal_path(&path));
-            let mut shm = path.as_os_str().to_os_string();
-            shm.push("-shm");
-            let _ = std::fs::remove_file(PathBuf::from(shm));
+        let info = JournalInfo {
+            schema_version: SCHEMA_VERSION,
+            created_unix_ms: now_unix_ms(),
+            meta: meta.clone(),
+        };
+        let built =
+            Self::build(&temp, &config_json, &info, options).and_then(|()| publish(&temp, &path));
+        if let Err(e) = built {
+            // Removal errors leave the original error visible.
+            remove_with_log(&temp);
+            return Err(e);
         }
-        result
+        if options.durability == Durability::Paranoid {
+            sync_parent(&path).map_err(|source| JournalError::Io {
+                path: path.clone(),
+                source,
+            })?;
+        }
+        let sql = |context: &'static str| {
+            let path = path.clone();
+            move |source| JournalError::Sqlite {
+                path,
+                context,
+                source,
+            }
+        };
+        let conn = Connection::open_with_flags(
+            &path,
+            OpenFlags::SQLITE_OPEN_READ_WRITE | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+        )
+        .map_err(sql("opening the new journal"))?;
+        Self::configure(&conn, options).map_err(sql("setting WAL mode"))?;
+        Ok(Self {
+            conn,
+            path,
+            info,
+            config: config_json,
+            next_seq: 1,
+            in_batch: false,
+            read_only: false,
+            cursors: [(0, 0); Table::ALL],
+            wal: WalState::default(),
+        })
     }
 
-    fn initialise(
+    /// Write the schema and the header into the empty file `path` and close
+    /// it (which folds the log into the file and removes it).
+    fn build(
         path: &Path,
-        config: serde_json::Value,
-        meta: &SessionMeta,
+        config: &serde_json::Value,
+        info: &JournalInfo,
         options: JournalOptions,
-    ) -> Result<Self, JournalError> {
+    ) -> Result<(), JournalError> {
         let sql = |context: &'static str| {
             let path = path.to_path_buf();
             move |source| JournalError::Sqlite {
@@ -732,11 +957,6 @@ impl Journal {
         )
         .map_err(sql("opening the new file"))?;
         Self::configure(&conn, options).map_err(sql("setting WAL mode"))?;
-        let info = JournalInfo {
-            schema_version: SCHEMA_VERSION,
-            created_unix_ms: now_unix_ms(),
-            meta: meta.clone(),
-        };
         let tx = conn
             .transaction()
             .map_err(sql("starting the schema transaction"))?;
@@ -754,8 +974,8 @@ impl Journal {
                 ("format", FORMAT_NAME.to_string()),
                 ("schema_version", SCHEMA_VERSION.to_string()),
                 ("created_unix_ms", info.created_unix_ms.to_string()),
-                ("meta", encode("session metadata", meta)?),
-                ("config", encode("configuration", &config)?),
+                ("meta", encode("session metadata", &info.meta)?),
+                ("config", encode("configuration", config)?),
             ];
             for (key, value) in entries {
                 insert
@@ -764,16 +984,8 @@ impl Journal {
             }
         }
         tx.commit().map_err(sql("committing the schema"))?;
-        Ok(Self {
-            conn,
-            path: path.to_path_buf(),
-            info,
-            config,
-            next_seq: 1,
-            in_batch: false,
-            read_only: false,
-            cursors: [(0, 0); Table::ALL],
-        })
+        conn.close()
+            .map_err(|(_, source)| sql("closing the new file")(source))
     }
 
     fn configure(conn: &Connection, options: JournalOptions) -> rusqlite::Result<()> {
@@ -820,25 +1032,210 @@ impl Journal {
         Self::open_inner(path.as_ref(), None)
     }
 
-    fn open_inner(path: &Path, options: Option<JournalOptions>) -> Result<Self, JournalError> {
-        let owned = path.to_path_buf();
-        if !path.is_file() {
-            return Err(JournalError::NotFound { path: owned });
+    /// What `path` holds: nothing, the empty shell of a creation that was
+    /// killed before its header was committed (safe to replace: nothing was
+    /// recorded), or anything else. Reads only.
+    pub fn probe(path: impl AsRef<Path>) -> JournalFile {
+        let path = path.as_ref();
+        if std::fs::symlink_metadata(path).is_err() {
+            return JournalFile::Missing;
         }
+        match Self::open_read_only(path) {
+            Err(JournalError::Incomplete { .. }) => JournalFile::Incomplete,
+            _ => JournalFile::Present,
+        }
+    }
+
+    /// Remove the empty shell left at `path` by a creation that was killed
+    /// before its header was committed, with its log and index; refuses
+    /// (returns `Ok(false)`) for anything [`Journal::probe`] does not call
+    /// [`JournalFile::Incomplete`].
+    ///
+    /// # Errors
+    /// [`JournalError::Io`] if the files cannot be removed.
+    pub fn discard_incomplete(path: impl AsRef<Path>) -> Result<bool, JournalError> {
+        let path = path.as_ref();
+        if Self::probe(path) != JournalFile::Incomplete {
+            return Ok(false);
+        }
+        std::fs::remove_file(path).map_err(|source| JournalError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let _ = std::fs::remove_file(wal_path(path));
+        let _ = std::fs::remove_file(sibling(path, "-shm"));
+        Ok(true)
+    }
+
+    fn open_inner(path: &Path, options: Option<JournalOptions>) -> Result<Self, JournalError> {
+        if !path.is_file() {
+            return Err(JournalError::NotFound {
+                path: path.to_path_buf(),
+            });
+        }
+        // Read the log and its index before SQLite's first connection
+        // rebuilds the index.
+        let wal = WalState::from(wal::inspect(path));
+        let Some(options) = options else {
+            return Self::open_connection(path, None, wal);
+        };
+        // Every check on a read-only connection first: a damaged journal is
+        // never opened for writing.
+        Self::open_connection(path, None, wal.clone())?.refuse_if_damaged()?;
+        let mut journal = Self::open_connection(path, Some(options), wal)?;
+        match journal.checkpoint() {
+            Ok(_) | Err(JournalError::CheckpointBusy { .. }) => Ok(journal),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// The checks [`Journal::open`] makes before writing: the log's damage
+    /// signs, SQLite's integrity check, derived rows that name events the
+    /// journal lacks.
+    fn refuse_if_damaged(&self) -> Result<(), JournalError> {
+        let mut problems = self.wal.damage.clone();
+        match self.integrity_problems() {
+            Ok(rows) => problems.extend(rows),
+            Err(e) => problems.push(format!("SQLite's integrity check failed: {e}")),
+        }
+        let last = self.event_count();
+        for table in [
+            "breaths",
+            "decisions",
+            "evaluations",
+            "proposals",
+            "device_commands",
+            "alarms",
+            "session_summary",
+        ] {
+            let sql = format!("SELECT max(event_seq) FROM {table}");
+            match self
+                .conn
+                .query_row(&sql, [], |r| r.get::<_, Option<i64>>(0))
+            {
+                Ok(Some(seq)) if from_i64(seq) > last => problems.push(format!(
+                    "table `{table}` has rows of event {seq}, but the events end at {last} (events were lost)"
+                )),
+                Ok(_) => {}
+                Err(e) => problems.push(format!("table `{table}` cannot be read: {e}")),
+            }
+        }
+        if problems.is_empty() {
+            Ok(())
+        } else {
+            Err(JournalError::Damaged {
+                path: self.path.clone(),
+                problems,
+                events_readable: last,
+            })
+        }
+    }
+
+    /// SQLite's integrity check: its complaints (empty: `ok`).
+    fn integrity_problems(&self) -> rusqlite::Result<Vec<String>> {
+        let mut stmt = self.conn.prepare("PRAGMA integrity_check(20)")?;
+        let rows = stmt.query_map([], |r| r.get::<_, String>(0))?;
+        let mut out = Vec::new();
+        for row in rows {
+            let row = row?;
+            if row != "ok" {
+                out.push(format!("SQLite's integrity check: {row}"));
+            }
+        }
+        Ok(out)
+    }
+
+    /// Fold the write-ahead log into the `.sqlite` file and empty it
+    /// (`PRAGMA wal_checkpoint(TRUNCATE)`), so that the file alone holds
+    /// every committed event. Returns the frames folded in.
+    ///
+    /// # Errors
+    /// [`JournalError::ReadOnly`], [`JournalError::CheckpointBusy`] if
+    /// another connection kept part of the log in use,
+    /// [`JournalError::Sqlite`].
+    pub fn checkpoint(&mut self) -> Result<u64, JournalError> {
+        self.writable()?;
+        self.commit_batch()?;
+        let (busy, _log, folded): (i64, i64, i64) = self
+            .conn
+            .query_row("PRAGMA wal_checkpoint(TRUNCATE)", [], |r| {
+                Ok((r.get(0)?, r.get(1)?, r.get(2)?))
+            })
+            .map_err(self.sql("folding in the write-ahead log"))?;
+        if busy != 0 {
+            return Err(JournalError::CheckpointBusy {
+                path: self.path.clone(),
+            });
+        }
+        Ok(from_i64(folded.max(0)))
+    }
+
+    /// What the write-ahead log held when the journal was opened.
+    pub fn wal(&self) -> &WalState {
+        &self.wal
+    }
+
+    fn open_connection(
+        path: &Path,
+        options: Option<JournalOptions>,
+        wal: WalState,
+    ) -> Result<Self, JournalError> {
+        let owned = path.to_path_buf();
         let not_journal = |detail: String| JournalError::NotAJournal {
             path: path.to_path_buf(),
             detail,
         };
-        let flags = match options {
-            Some(_) => OpenFlags::SQLITE_OPEN_READ_WRITE,
-            None => OpenFlags::SQLITE_OPEN_READ_ONLY,
-        } | OpenFlags::SQLITE_OPEN_NO_MUTEX;
-        let conn =
-            Connection::open_with_flags(path, flags).map_err(|source| JournalError::Sqlite {
+        let opened = match options {
+            Some(_) => Connection::open_with_flags(
+                path,
+                OpenFlags::SQLITE_OPEN_READ_WRITE | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+            ),
+            // A reader leaves the log's index as a crashed writer left it
+            // (`readonly_shm`: SQLite then reads the log into its own
+            // memory), so that a later resume still sees what it says.
+            None if sibling(path, "-shm").is_file() => Connection::open_with_flags(
+                sqlite_uri(path, "readonly_shm=1"),
+                OpenFlags::SQLITE_OPEN_READ_ONLY
+                    | OpenFlags::SQLITE_OPEN_URI
+                    | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+            ),
+            // No log and no index: nothing to recover, no writer (a writer
+            // in WAL mode always has its log). Read the file as it is,
+            // creating nothing beside it.
+            None if !wal_path(path).exists() => Connection::open_with_flags(
+                sqlite_uri(path, "immutable=1"),
+                OpenFlags::SQLITE_OPEN_READ_ONLY
+                    | OpenFlags::SQLITE_OPEN_URI
+                    | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+            ),
+            None => Connection::open_with_flags(
+                path,
+                OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+            ),
+        };
+        let mut conn = opened.map_err(|source| JournalError::Sqlite {
+            path: owned.clone(),
+            context: "opening the file",
+            source,
+        })?;
+        if options.is_none()
+            && conn
+                .pragma_query_value(None, "application_id", |r| r.get::<_, i32>(0))
+                .is_err()
+        {
+            // SQLite cannot read this log without rebuilding its index (a
+            // writer killed as it opened the log): an ordinary reader does.
+            // What the index said was read above.
+            conn = Connection::open_with_flags(
+                path,
+                OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+            )
+            .map_err(|source| JournalError::Sqlite {
                 path: owned.clone(),
                 context: "opening the file",
                 source,
             })?;
+        }
         // The first read of the header tells SQLite files from other files.
         let application_id: i32 =
             match conn.pragma_query_value(None, "application_id", |r| r.get(0)) {
@@ -854,6 +1251,18 @@ impl Journal {
                     });
                 }
             };
+        if application_id == 0 {
+            let tables: i64 = conn
+                .query_row("SELECT count(*) FROM sqlite_master", [], |r| r.get(0))
+                .map_err(|source| JournalError::Sqlite {
+                    path: owned.clone(),
+                    context: "reading the schema",
+                    source,
+                })?;
+            if tables == 0 {
+                return Err(JournalError::Incomplete { path: owned });
+            }
+        }
         if application_id != APPLICATION_ID {
             return Err(not_journal(format!(
                 "SQLite database with application_id {application_id:#010x}, expected {APPLICATION_ID:#010x} (\"HILB\")"
@@ -886,6 +1295,16 @@ impl Journal {
                     context: "setting the busy timeout",
                     source,
                 })?;
+            // A reader never folds the log in when it closes.
+            conn.set_db_config(
+                rusqlite::config::DbConfig::SQLITE_DBCONFIG_NO_CKPT_ON_CLOSE,
+                true,
+            )
+            .map_err(|source| JournalError::Sqlite {
+                path: owned.clone(),
+                context: "configuring the reader",
+                source,
+            })?;
         }
         for table in TABLES {
             let present: Option<i64> = conn
@@ -954,6 +1373,7 @@ impl Journal {
             in_batch: false,
             read_only: options.is_none(),
             cursors: [(0, 0); Table::ALL],
+            wal,
         };
         journal.next_seq = journal.check_sequence()? + 1;
         Ok(journal)
@@ -1708,7 +2128,7 @@ impl Journal {
             evaluations: self.count("SELECT count(*) FROM evaluations")?,
             proposals_by_proposer: self
                 .grouped("SELECT proposer, count(*) FROM proposals GROUP BY proposer")?,
-            device_commands_delivered: self
+            device_commands_sent: self
                 .count("SELECT count(*) FROM device_commands WHERE delivered")?,
             device_commands_failed: self
                 .count("SELECT count(*) FROM device_commands WHERE NOT delivered")?,
@@ -1726,6 +2146,19 @@ impl Drop for Journal {
         }
     }
 }
+
+impl From<wal::WalReport> for WalState {
+    fn from(r: wal::WalReport) -> Self {
+        Self {
+            wal_bytes: r.wal_bytes,
+            frames_recovered: r.recovered_frames,
+            frames_in_file: r.frames_in_file,
+            damage: r.damage,
+        }
+    }
+}
+
+mod wal;
 
 #[cfg(test)]
 mod tests;

@@ -194,3 +194,98 @@ fn an_unfinished_journal_exports_a_partial_summary() {
     assert!(text.contains("did not finish"), "{text}");
     assert!(text.contains("in progress"), "{text}");
 }
+
+/// A journal written before malformed lines and device commands were
+/// exported (schema 1, by the previous release): it still exports, and the
+/// export now lists each malformed line with its line number and reason,
+/// each rejected breath with its reason, and each device command as sent.
+#[test]
+fn an_older_journal_exports_its_malformed_lines_and_rejections() {
+    let dir = tempfile::tempdir().unwrap();
+    let fixture =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/journal-schema1.sqlite");
+    let j = dir.path().join("old.sqlite");
+    std::fs::copy(&fixture, &j).unwrap();
+    let x = json(&hilbo(&["export", s(&j), "--json"]));
+    assert_eq!(x["finished"], true);
+    assert_eq!(x["evaluations"].as_array().unwrap().len(), 9);
+    assert_eq!(x["summary"]["malformed"], 2);
+    let malformed = x["malformed"].as_array().unwrap();
+    let lines: Vec<(u64, &str, &str)> = malformed
+        .iter()
+        .map(|m| {
+            (
+                m["line_number"].as_u64().unwrap(),
+                m["line"].as_str().unwrap(),
+                m["reason"].as_str().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(lines.len(), 2);
+    assert_eq!(lines[0].0, 12);
+    assert_eq!(lines[0].1, "garbage line here");
+    assert!(lines[0].2.starts_with("header column 1"), "{}", lines[0].2);
+    assert_eq!(
+        lines[1],
+        (
+            23,
+            "52.5,abc,800",
+            "column 2 (vo2_ml_min) = `abc` is not a number"
+        )
+    );
+    // The lines are those of the replayed file.
+    let csv = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/journal-schema1-breaths.csv"),
+    )
+    .unwrap();
+    let file: Vec<&str> = csv.lines().collect();
+    for (n, line, _) in &lines {
+        assert_eq!(file[*n as usize - 1], *line);
+    }
+    let rejected: Vec<(&str, f64)> = x["breaths"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|b| b["accepted"] == false)
+        .map(|b| (b["reason"].as_str().unwrap(), b["time_s"].as_f64().unwrap()))
+        .collect();
+    assert_eq!(
+        rejected,
+        [("vo2_out_of_range", 77.5), ("time_backwards", 92.5)]
+    );
+    let commands = x["device_commands"].as_array().unwrap();
+    assert!(!commands.is_empty());
+    assert!(
+        commands
+            .iter()
+            .all(|c| c["sent"] == true && c["error"].is_null())
+    );
+    assert!(
+        x.to_string().find("delivered").is_none(),
+        "no `delivered` in the export"
+    );
+    // The table lists them; the CSV files hold them.
+    let o = hilbo(&["export", s(&j)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("malformed line 12 (event"), "{text}");
+    assert!(text.contains("malformed line 23 (event"), "{text}");
+    assert!(text.contains(": vo2_out_of_range"), "{text}");
+    assert!(text.contains(": time_backwards"), "{text}");
+    assert!(text.contains(" sent (taken by the link"), "{text}");
+    let out = dir.path().join("csv");
+    let o = hilbo(&["export", s(&j), "--csv", s(&out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let m = std::fs::read_to_string(out.join("malformed.csv")).unwrap();
+    let rows: Vec<&str> = m.lines().collect();
+    assert_eq!(rows[0], "event_seq,time_s,line_number,reason,line");
+    assert_eq!(rows.len(), 3);
+    assert!(rows[2].contains(",23,"), "{m}");
+    assert!(rows[2].ends_with(",\"52.5,abc,800\""), "{m}");
+    let d = std::fs::read_to_string(out.join("device_commands.csv")).unwrap();
+    assert!(
+        d.starts_with("event_seq,time_s,sent,command,error\n"),
+        "{d}"
+    );
+    assert_eq!(d.lines().count(), commands.len() + 1);
+}

@@ -135,7 +135,7 @@ fn not_a_journal_is_a_clear_error() {
     let empty = dir.path().join("empty.sqlite");
     std::fs::write(&empty, b"").unwrap();
     let err = Journal::open(&empty).unwrap_err();
-    assert!(matches!(err, JournalError::NotAJournal { .. }), "{err}");
+    assert!(matches!(err, JournalError::Incomplete { .. }), "{err}");
 
     let other = dir.path().join("other.sqlite");
     let conn = Connection::open(&other).unwrap();
@@ -413,7 +413,7 @@ fn derived_tables_round_trip_and_replace_on_replay() {
     assert_eq!(summary.decisions, 3);
     assert_eq!(summary.evaluations, 1);
     assert_eq!(summary.proposals_by_proposer["exploration"], 1);
-    assert_eq!(summary.device_commands_delivered, 1);
+    assert_eq!(summary.device_commands_sent, 1);
     assert_eq!(summary.device_commands_failed, 0);
     assert_eq!(summary.alarms_by_kind.len(), 2);
     assert_eq!(summary.session, Some(json!({"best": [0.5]})));
@@ -533,4 +533,197 @@ proptest::proptest! {
         let expected: Vec<u64> = values.iter().map(|v| v.to_bits()).collect();
         proptest::prop_assert_eq!(bits, expected);
     }
+}
+
+fn files(path: &std::path::Path) -> Vec<Vec<u8>> {
+    ["", "-wal", "-shm"]
+        .iter()
+        .map(|sfx| {
+            let mut p = path.as_os_str().to_os_string();
+            p.push(sfx);
+            std::fs::read(PathBuf::from(p)).unwrap_or_default()
+        })
+        .collect()
+}
+
+fn entries(dir: &std::path::Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn creation_publishes_a_complete_journal_and_leaves_nothing_else() {
+    let dir = tempfile::tempdir().unwrap();
+    let (path, journal) = new_journal(&dir);
+    // Complete from the moment it has its name: a reader sees the header.
+    let reader = Journal::open_read_only(&path).unwrap();
+    assert_eq!(reader.info().meta, meta());
+    assert_eq!(reader.event_count(), 0);
+    drop(reader);
+    drop(journal);
+    assert_eq!(entries(dir.path()), ["j.sqlite"]);
+    // A refused creation leaves no temporary file either.
+    let err = Journal::create(&path, &json!({}), &meta()).unwrap_err();
+    assert!(matches!(err, JournalError::AlreadyExists { .. }), "{err}");
+    assert_eq!(entries(dir.path()), ["j.sqlite"]);
+    assert_eq!(Journal::probe(&path), JournalFile::Present);
+    assert_eq!(
+        Journal::probe(dir.path().join("none.sqlite")),
+        JournalFile::Missing
+    );
+}
+
+#[test]
+fn an_empty_shell_is_incomplete_and_may_be_replaced() {
+    let dir = tempfile::tempdir().unwrap();
+    let empty = dir.path().join("e.sqlite");
+    std::fs::write(&empty, b"").unwrap();
+    assert_eq!(Journal::probe(&empty), JournalFile::Incomplete);
+    // An SQLite file whose creation stopped after WAL mode was set.
+    let shell = dir.path().join("s.sqlite");
+    let conn = Connection::open(&shell).unwrap();
+    let _: String = conn
+        .pragma_update_and_check(None, "journal_mode", "WAL", |r| r.get(0))
+        .unwrap();
+    drop(conn);
+    assert_eq!(Journal::probe(&shell), JournalFile::Incomplete);
+    assert!(Journal::discard_incomplete(&shell).unwrap());
+    assert!(!shell.exists());
+    Journal::create(&shell, &json!({}), &meta()).unwrap();
+    // Never a journal, nor another SQLite file.
+    let (path, journal) = new_journal(&dir);
+    drop(journal);
+    assert!(!Journal::discard_incomplete(&path).unwrap());
+    assert!(path.exists());
+    let other = dir.path().join("o.sqlite");
+    let conn = Connection::open(&other).unwrap();
+    conn.execute_batch("CREATE TABLE t (x INTEGER);").unwrap();
+    drop(conn);
+    assert!(!Journal::discard_incomplete(&other).unwrap());
+    assert!(other.exists());
+}
+
+/// A journal whose writer died with events in its log: the writer's
+/// connection is leaked (so nothing is folded in or removed) and its three
+/// files are copied elsewhere, where no connection has them open.
+fn crashed_writer(dir: &tempfile::TempDir, events: u32) -> PathBuf {
+    let (_, mut journal) = new_journal(dir);
+    for i in 0..events {
+        let seq = journal
+            .append_event(f64::from(i), "tick", &json!({"pad": "x".repeat(600)}))
+            .unwrap();
+        journal
+            .record_alarm(&AlarmRow {
+                event_seq: seq,
+                session_time_s: f64::from(i),
+                kind: "k".into(),
+                message: "m".into(),
+                payload: json!({}),
+            })
+            .unwrap();
+    }
+    std::mem::forget(journal);
+    let copy = dir.path().join("copy");
+    std::fs::create_dir(&copy).unwrap();
+    for sfx in ["", "-wal", "-shm"] {
+        let name = format!("j.sqlite{sfx}");
+        std::fs::copy(dir.path().join(&name), copy.join(&name)).unwrap();
+    }
+    copy.join("j.sqlite")
+}
+
+#[test]
+fn a_flipped_bit_in_the_log_is_refused_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = crashed_writer(&dir, 40);
+    let mut wal_name = path.as_os_str().to_os_string();
+    wal_name.push("-wal");
+    let mut wal = std::fs::read(&wal_name).unwrap();
+    let ps = u32::from_be_bytes([wal[8], wal[9], wal[10], wal[11]]) as usize;
+    let frames = (wal.len() - 32) / (24 + ps);
+    assert!(frames > 10, "{frames} frames");
+    wal[32 + (frames / 3) * (24 + ps) + 24 + 17] ^= 1;
+    std::fs::write(&wal_name, &wal).unwrap();
+    let before = files(&path);
+    // A reader sees the damage and a shorter log.
+    let reader = Journal::open_read_only(&path).unwrap();
+    let damage = &reader.wal().damage;
+    assert!(!damage.is_empty(), "{:?}", reader.wal());
+    assert!(damage[0].contains("is damaged"), "{damage:?}");
+    // The writer's index was left as it was: it tells the same.
+    assert!(
+        damage.iter().any(|d| d.contains("had committed")),
+        "{damage:?}"
+    );
+    let readable = reader.event_count();
+    assert!(readable < 40, "{readable}");
+    drop(reader);
+    assert_eq!(files(&path), before, "reading changed nothing");
+    let err = Journal::open(&path).unwrap_err();
+    match &err {
+        JournalError::Damaged {
+            events_readable, ..
+        } => assert_eq!(*events_readable, readable),
+        other => panic!("{other}"),
+    }
+    assert!(err.to_string().contains("left unchanged"), "{err}");
+    assert_eq!(files(&path), before, "the refused journal was not modified");
+}
+
+#[test]
+fn a_clean_crash_resumes_and_folds_the_log_in() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = crashed_writer(&dir, 30);
+    let reader = Journal::open_read_only(&path).unwrap();
+    assert!(reader.wal().damage.is_empty(), "{:?}", reader.wal());
+    assert!(reader.wal().frames_recovered > 0);
+    drop(reader);
+    let mut journal = Journal::open(&path).unwrap();
+    assert_eq!(journal.event_count(), 30);
+    let mut wal_name = path.as_os_str().to_os_string();
+    wal_name.push("-wal");
+    assert_eq!(
+        std::fs::metadata(&wal_name).map(|m| m.len()).unwrap_or(0),
+        0
+    );
+    journal.append_event(31.0, "tick", &json!({})).unwrap();
+    assert!(std::fs::metadata(&wal_name).unwrap().len() > 0);
+    journal.checkpoint().unwrap();
+    assert_eq!(std::fs::metadata(&wal_name).unwrap().len(), 0);
+}
+
+#[test]
+fn rows_of_missing_events_are_damage() {
+    let dir = tempfile::tempdir().unwrap();
+    let (path, mut journal) = new_journal(&dir);
+    journal.append_event(0.0, "start", &json!({})).unwrap();
+    drop(journal);
+    let conn = Connection::open(&path).unwrap();
+    conn.execute(
+        "INSERT INTO alarms (event_seq, ordinal, session_time_s, kind, message, payload) VALUES (9, 0, 1.0, 'k', 'm', '{}')",
+        [],
+    )
+    .unwrap();
+    drop(conn);
+    let before = files(&path);
+    let err = Journal::open(&path).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            JournalError::Damaged {
+                events_readable: 1,
+                ..
+            }
+        ),
+        "{err}"
+    );
+    assert!(
+        err.to_string().contains("`alarms` has rows of event 9"),
+        "{err}"
+    );
+    assert_eq!(files(&path), before);
 }

@@ -20,10 +20,17 @@ pub struct Args {
     /// `in_progress`, `breaths`, `decisions`, `alarms`, `journal`, `config`.
     #[arg(long, conflicts_with = "csv")]
     json: bool,
-    /// Write evaluations.csv, proposals.csv, breaths.csv, decisions.csv,
-    /// summary.csv (and validation.csv) into this folder.
+    /// Write evaluations.csv, proposals.csv, breaths.csv, malformed.csv,
+    /// device_commands.csv, decisions.csv, summary.csv (and validation.csv)
+    /// into this folder.
     #[arg(long, value_name = "DIR")]
     csv: Option<PathBuf>,
+    /// First fold the write-ahead log (`JOURNAL-wal`, where the last events
+    /// of a crashed session live) into the journal file, so that the
+    /// `.sqlite` file alone holds the whole session. Refused for a journal
+    /// that fails its integrity checks (it is then left unchanged).
+    #[arg(long)]
+    checkpoint: bool,
 }
 
 fn opt(x: Option<f64>, prec: usize) -> String {
@@ -125,22 +132,40 @@ fn print_table(x: &SessionExport) {
     let rejected = x.breaths.iter().filter(|b| !b.accepted).count();
     let unused = x.breaths.iter().filter(|b| b.accepted && !b.used).count();
     println!(
-        "\nbreaths: {} journaled, {} used, {} accepted but not measured (break or hold), {} rejected; {} alarms",
+        "\nbreaths: {} journaled, {} used, {} accepted but not measured (break or hold), {} rejected, {} malformed lines; {} alarms",
         x.breaths.len(),
         x.breaths.iter().filter(|b| b.used).count(),
         unused,
         rejected,
+        x.malformed.len(),
         x.alarms.len()
     );
-    let mut reasons = std::collections::BTreeMap::<&str, usize>::new();
     for b in x.breaths.iter().filter(|b| !b.accepted) {
-        *reasons
-            .entry(b.reason.as_deref().unwrap_or(""))
-            .or_default() += 1;
+        println!(
+            "  rejected breath (event {}) at {} s, VO2 {}, VCO2 {}: {}",
+            b.event_seq,
+            opt(b.time_s, 1),
+            opt(b.vo2_ml_min, 1),
+            opt(b.vco2_ml_min, 1),
+            b.reason.as_deref().unwrap_or("")
+        );
     }
-    for (r, n) in reasons {
-        println!("  rejected {r}: {n}");
+    for m in &x.malformed {
+        println!(
+            "  malformed {} (event {}): {} | {}",
+            m.line_number
+                .map(|n| format!("line {n}"))
+                .unwrap_or_else(|| "line".into()),
+            m.event_seq,
+            m.reason,
+            m.line
+        );
     }
+    let sent = x.device_commands.iter().filter(|c| c.sent).count();
+    println!(
+        "device commands: {sent} sent (taken by the link; UDP does not confirm arrival), {} failed",
+        x.device_commands.len() - sent
+    );
     for a in &x.alarms {
         println!(
             "  alarm at {:.1} min {}: {}",
@@ -164,8 +189,38 @@ fn print_table(x: &SessionExport) {
 
 /// Run `hilbo export`.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.checkpoint {
+        let mut journal = Journal::open(&args.journal)
+            .with_context(|| format!("opening {} to fold in its log", args.journal.display()))?;
+        let folded = journal.wal().frames_recovered + journal.checkpoint()?;
+        let events = journal.event_count();
+        journal.close()?;
+        eprintln!(
+            "hilbo export: {} frames of the write-ahead log folded into {}; the file alone holds all {events} events",
+            folded,
+            args.journal.display()
+        );
+    }
     let journal = Journal::open_read_only(&args.journal)
         .with_context(|| format!("opening {}", args.journal.display()))?;
+    let wal = journal.wal();
+    if !wal.damage.is_empty() {
+        eprintln!(
+            "warning: {}: committed events were lost from the write-ahead log: {}; {} events were recovered and are shown",
+            args.journal.display(),
+            wal.damage.join("; "),
+            journal.event_count()
+        );
+    } else if wal.wal_bytes > 0 {
+        eprintln!(
+            "note: {} events, the last of them in the write-ahead log {}-wal (copy it with the journal, or run `hilbo export --checkpoint` first)",
+            journal.event_count(),
+            args.journal.display()
+        );
+    }
+    if let Err(e) = journal.verify() {
+        eprintln!("warning: {e}");
+    }
     let export = SessionExport::from_journal(&journal)
         .with_context(|| format!("reading {}", args.journal.display()))?;
     if args.json {

@@ -190,12 +190,22 @@ fn plan(args: &Args) -> anyhow::Result<Plan> {
         None => (args.journal.clone(), false),
     };
     let (config, journaled_source) = if resume {
-        let j = Journal::open_read_only(&journal)
-            .with_context(|| format!("opening {}", journal.display()))?;
+        // Opened for writing, so that a damaged journal is refused here,
+        // before anything reads it, and an intact one has its log folded in.
+        let j =
+            Journal::open(&journal).with_context(|| format!("opening {}", journal.display()))?;
         let config: ExperimentConfig = j
             .config()
             .with_context(|| format!("reading the config of {}", journal.display()))?;
         let source = Some(j.info().meta.source.clone()).filter(|s| !s.is_empty());
+        if j.wal().wal_bytes > 0 {
+            eprintln!(
+                "hilbo run: {} events recovered from {} and its write-ahead log ({} frames, folded into the file)",
+                j.event_count(),
+                journal.display(),
+                j.wal().frames_recovered
+            );
+        }
         (config, source)
     } else {
         let mut config = match &args.config {
@@ -239,6 +249,15 @@ fn plan(args: &Args) -> anyhow::Result<Plan> {
     .with_context(|| format!("--source {source_text}"))?;
     // A bad config or source is reported as such, before the journal.
     config.clone().check()?;
+    if !resume
+        && Journal::discard_incomplete(&journal)
+            .with_context(|| format!("replacing {}", journal.display()))?
+    {
+        eprintln!(
+            "hilbo run: {} had no complete journal header (its creation was killed before anything was recorded); starting afresh",
+            journal.display()
+        );
+    }
     if !resume && journal.exists() {
         anyhow::bail!(
             "the journal {} exists already: pass --resume {} to continue it, or another --journal",
