@@ -39,7 +39,8 @@
 //! noise `[1e-4, 0.3]`):
 //!
 //! - a cold fit scores the default point (the prior's centre: every
-//!   lengthscale 0.5, `s^2 = 1`, `m = 0`, `s_n^2 = e^{-4}`) and
+//!   lengthscale at the mode of its prior in log space, 0.5 for the default
+//!   `Gamma(3, 6)`, `s^2 = 1`, `m = 0`, `s_n^2 = e^{-4}`) and
 //!   `raw_samples` scrambled-Sobol points by the objective value alone (no
 //!   gradient, a third of the cost) and runs L-BFGS from the best
 //!   `restarts` of them;
@@ -353,6 +354,13 @@ impl FitConfig {
         self.params.seed = seed;
         self
     }
+
+    /// The same configuration with other priors (a [`Prior`](crate::prior::Prior)
+    /// is checked when it is built, so no check is needed here).
+    pub fn with_priors(mut self, priors: HyperPriors) -> Self {
+        self.params.priors = priors;
+        self
+    }
 }
 
 /// How a fit went.
@@ -566,7 +574,10 @@ impl FittedGp {
             Some(_) => 0,
         };
         let mut candidates: Vec<Vec<f64>> = Vec::with_capacity(n_scored + 1);
-        let mut default_theta = vec![0.5f64.ln(); d];
+        // The prior's mode in log space (ln 0.5 for the default Gamma(3, 6)),
+        // kept inside the box.
+        let (ls_lo, ls_hi) = b.lengthscale.log();
+        let mut default_theta = vec![p.priors.lengthscale.log_space_mode().clamp(ls_lo, ls_hi); d];
         default_theta.push(0.0);
         default_theta.push(0.0);
         if p.learn_noise {

@@ -46,6 +46,7 @@ use crate::fit::{FitConfig, FitError, FitParams, FittedGp};
 use crate::gp::{Gp, GpData, GpError, Hyperparameters};
 use crate::kernel::KernelKind;
 use crate::linalg::JitterPolicy;
+use crate::prior::{HyperPriors, LengthscalePrior, Prior};
 use crate::space::{Space, SpaceError};
 
 /// Why the optimiser could not do what was asked.
@@ -122,6 +123,46 @@ pub struct OptimizerParams {
     pub restarts: usize,
     /// Seed of the quasi-random sequences (fit starts, candidates).
     pub seed: u32,
+    /// Prior on the lengthscales (default `gamma`, `Gamma(3, 6)`;
+    /// `dimension_scaled` is BoTorch's current default).
+    pub lengthscale_prior: LengthscalePrior,
+    /// Prior on the signal variance of the standardised outputs (default
+    /// `LogNormal(0, 1)`).
+    pub signal_variance_prior: Prior,
+    /// Start a local acquisition search at the incumbent besides the best
+    /// candidates (default `true`).
+    pub incumbent_start: bool,
+    /// Draw a new quasi-random candidate set at every proposal (seeded from
+    /// `seed` and the number of observations, so a proposal stays a pure
+    /// function of the state) instead of reusing one set (default `false`).
+    pub fresh_candidates: bool,
+    /// How the incumbent (the recommended setting, and what the stopping
+    /// rules compare with) is chosen among the observed points (default
+    /// `posterior_mean`).
+    pub incumbent: IncumbentRule,
+}
+
+/// How the incumbent is chosen among the observed points `x_i`, with
+/// posterior `N(mu_i, s_i^2)` of the latent cost.
+///
+/// - `posterior_mean`: `argmin mu_i` (thesis 1.4);
+/// - `penalised`: `argmin mu_i + kappa s_i`, `kappa >= 0`: a point measured
+///   briefly (large `s_i`) must look better by `kappa` posterior standard
+///   deviations than a well-measured one to be recommended, a lower
+///   confidence bound on the cost (upper bound on the benefit).
+///
+/// The acquisition always improves on the lowest posterior mean.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum IncumbentRule {
+    /// Lowest posterior mean.
+    #[default]
+    PosteriorMean,
+    /// Lowest `mu_i + kappa s_i`.
+    Penalised {
+        /// `kappa >= 0`.
+        kappa: f64,
+    },
 }
 
 impl Default for OptimizerParams {
@@ -138,6 +179,11 @@ impl Default for OptimizerParams {
             candidates: 2048,
             restarts: 10,
             seed: 0,
+            lengthscale_prior: LengthscalePrior::Gamma,
+            signal_variance_prior: HyperPriors::default().signal_variance,
+            incumbent_start: true,
+            fresh_candidates: false,
+            incumbent: IncumbentRule::PosteriorMean,
         }
     }
 }
@@ -170,6 +216,11 @@ impl OptimizerParams {
             return Err(bad("fit_restarts", "0".into(), ">= 1"));
         }
         self.acquisition.validate()?;
+        if let IncumbentRule::Penalised { kappa } = self.incumbent
+            && !(kappa.is_finite() && kappa >= 0.0)
+        {
+            return Err(bad("incumbent.kappa", kappa.to_string(), "finite and >= 0"));
+        }
         let acquisition = AcquisitionOptimizerConfig::new(
             self.candidates,
             self.restarts,
@@ -190,6 +241,15 @@ impl OptimizerParams {
             fit,
             acquisition,
         })
+    }
+
+    /// The hyperparameter priors for a `dim`-dimensional space.
+    pub fn priors(&self, dim: usize) -> HyperPriors {
+        HyperPriors {
+            lengthscale: self.lengthscale_prior.prior(dim),
+            signal_variance: self.signal_variance_prior,
+            ..HyperPriors::default()
+        }
     }
 }
 
@@ -327,7 +387,9 @@ pub struct Optimizer {
 
 impl Optimizer {
     /// An optimiser with no observations.
-    pub fn new(space: Space, config: OptimizerConfig) -> Self {
+    pub fn new(space: Space, mut config: OptimizerConfig) -> Self {
+        let priors = config.params.priors(space.dim());
+        config.fit = config.fit.with_priors(priors);
         let acquisition = AcquisitionOptimizer::new(config.acquisition.clone());
         Self {
             space,
@@ -495,10 +557,42 @@ impl Optimizer {
         })
     }
 
-    /// The observed point of lowest posterior mean: the means at all
+    /// The incumbent under [`OptimizerParams::incumbent`]: the means at all
     /// observed points in `O(n)` ([`Gp::training_means`]), then the full
-    /// posterior at the winner only.
+    /// posterior at the lowest mean only or, for a penalised choice, at the
+    /// points in order of their means until no further one can win (a point
+    /// with `mu_i >= min_j (mu_j + kappa s_j)` cannot).
     fn incumbent_prediction(&mut self) -> Result<(usize, Prediction), OptimizerError> {
+        let (best, p) = self.lowest_mean_prediction()?;
+        let IncumbentRule::Penalised { kappa } = self.config.params.incumbent else {
+            return Ok((best, p));
+        };
+        let model = self.model.as_ref().ok_or(OptimizerError::NoData)?;
+        let means = model.training_means();
+        let mut order: Vec<usize> = (0..means.len()).collect();
+        order.sort_by(|a, b| means[*a].total_cmp(&means[*b]));
+        let score = |p: &Prediction| p.mean + kappa * p.variance.max(0.0).sqrt();
+        let (mut chosen, mut chosen_p) = (best, p);
+        let mut bound = score(&chosen_p);
+        for &i in &order {
+            if means[i] >= bound {
+                break;
+            }
+            if i == best {
+                continue;
+            }
+            let q = model.predict(&self.unit_x[i])?;
+            if score(&q) < bound {
+                bound = score(&q);
+                chosen = i;
+                chosen_p = q;
+            }
+        }
+        Ok((chosen, chosen_p))
+    }
+
+    /// The observed point of lowest posterior mean and its posterior.
+    fn lowest_mean_prediction(&mut self) -> Result<(usize, Prediction), OptimizerError> {
         self.model()?;
         let model = self.model.as_ref().ok_or(OptimizerError::NoData)?;
         let means = model.training_means();
@@ -519,13 +613,23 @@ impl Optimizer {
     /// [`OptimizerError::NoData`] before the first observation, or a fit,
     /// model or acquisition error. Never returns a point outside the space.
     pub fn ask(&mut self) -> Result<Proposal, OptimizerError> {
-        let (index, best) = self.incumbent_prediction()?;
-        let start = self.unit_x[index].clone();
+        let (index, best) = self.lowest_mean_prediction()?;
+        let starts = if self.config.params.incumbent_start {
+            vec![self.unit_x[index].clone()]
+        } else {
+            Vec::new()
+        };
+        if self.config.params.fresh_candidates {
+            let n = self.observations.len() as u64;
+            let mixed = (n.wrapping_add(1)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+            self.acquisition
+                .set_seed(self.config.params.seed ^ (mixed >> 32) as u32);
+        }
         let kind = self.config.params.acquisition;
         let function = AcquisitionFunction::new(kind, best.mean)?;
         let gp = self.model.as_ref().ok_or(OptimizerError::NoData)?;
         let mut objective = SurrogateObjective::new(gp, function)?;
-        let optimum = self.acquisition.optimize(&mut objective, &[start])?;
+        let optimum = self.acquisition.optimize(&mut objective, &starts)?;
         let x = self.space.from_unit(&optimum.x)?;
         Ok(Proposal {
             x,
@@ -752,6 +856,117 @@ mod tests {
         let mut again = Optimizer::from_state(opt.state()).unwrap();
         assert_eq!(opt.ask().unwrap(), again.ask().unwrap());
         assert_eq!(opt.hyperparameters(), Some(&h));
+    }
+
+    #[test]
+    fn penalised_incumbent_prefers_the_well_measured_point() {
+        // A briefly measured point looks a little better than a precisely
+        // measured neighbour region: the lowest posterior mean takes it, a
+        // penalty of one posterior sd does not; kappa = 0 is the plain rule.
+        let space = Space::from_bounds(&[(0.0, 1.0)]).unwrap();
+        let tell_all = |params: OptimizerParams| {
+            let mut opt = Optimizer::new(space.clone(), params.check().unwrap());
+            for i in 0..7 {
+                let x = i as f64 / 10.0;
+                opt.tell(&[x], 10.0 + (x - 0.3).powi(2), 1e-4).unwrap();
+            }
+            opt.tell(&[1.0], 8.0, 1.0).unwrap();
+            opt
+        };
+        let mut plain = tell_all(OptimizerParams::default());
+        let inc = plain.incumbent().unwrap();
+        assert_eq!(inc.index, 7, "{inc:?}");
+        let mut zero = tell_all(OptimizerParams {
+            incumbent: IncumbentRule::Penalised { kappa: 0.0 },
+            ..OptimizerParams::default()
+        });
+        assert_eq!(zero.incumbent().unwrap(), inc);
+        let kappa = 3.0;
+        let mut pen = tell_all(OptimizerParams {
+            incumbent: IncumbentRule::Penalised { kappa },
+            ..OptimizerParams::default()
+        });
+        let chosen = pen.incumbent().unwrap();
+        assert_eq!(chosen.index, 3, "{chosen:?}");
+        // It minimises mu + kappa s over all observed points.
+        let score = |o: &mut Optimizer, x: &[f64]| {
+            let e = o.predict(x).unwrap();
+            e.mean() + kappa * e.variance().sqrt()
+        };
+        let best = score(&mut pen, &chosen.x);
+        let xs: Vec<Vec<f64>> = pen.observations().iter().map(|o| o.x.clone()).collect();
+        for x in &xs {
+            assert!(score(&mut pen, x) >= best - 1e-12, "{x:?}");
+        }
+        // The acquisition still improves on the lowest posterior mean.
+        assert_eq!(pen.ask().unwrap().incumbent_mean, inc.estimate.mean());
+        let bad = OptimizerParams {
+            incumbent: IncumbentRule::Penalised { kappa: -1.0 },
+            ..OptimizerParams::default()
+        };
+        assert!(bad.check().is_err());
+    }
+
+    #[test]
+    fn fresh_candidates_change_the_search_and_resume_exactly() {
+        let fresh = OptimizerParams {
+            fresh_candidates: true,
+            incumbent_start: false,
+            candidates: 64,
+            restarts: 1,
+            ..OptimizerParams::default()
+        };
+        let mut a = Optimizer::new(space(), fresh.clone().check().unwrap());
+        let mut b = Optimizer::new(
+            space(),
+            OptimizerParams {
+                fresh_candidates: false,
+                ..fresh
+            }
+            .check()
+            .unwrap(),
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut differ = false;
+        for _ in 0..6 {
+            let x = [rng.random::<f64>(), rng.random::<f64>() * 4.0 - 2.0];
+            a.tell(&x, bowl(&x), 1e-3).unwrap();
+            b.tell(&x, bowl(&x), 1e-3).unwrap();
+        }
+        for _ in 0..4 {
+            let pa = a.ask().unwrap();
+            let pb = b.ask().unwrap();
+            differ |= pa.x != pb.x;
+            let mut again = Optimizer::from_state(a.state()).unwrap();
+            assert_eq!(again.ask().unwrap(), pa);
+            a.tell(&pa.x, bowl(&pa.x), 1e-3).unwrap();
+            b.tell(&pa.x, bowl(&pa.x), 1e-3).unwrap();
+        }
+        assert!(differ);
+    }
+
+    #[test]
+    fn dimension_scaled_prior_is_botorchs_map_objective() {
+        // GPyTorch's LogNormal(mu, s) prior on l, without a Jacobian, is in
+        // t = ln l the density of N(mu - s^2, s^2) up to a constant: the
+        // difference of log densities between two points must agree.
+        for d in [2usize, 6] {
+            let p = LengthscalePrior::DimensionScaled.prior(d);
+            let mu = 2f64.sqrt() + 0.5 * (d as f64).ln();
+            let s2 = 3.0;
+            let gpytorch = |l: f64| -l.ln() - (l.ln() - mu).powi(2) / (2.0 * s2);
+            let (a, b) = (0.2f64, 3.0f64);
+            let here = p.log_density_log_space(a.ln()).0 - p.log_density_log_space(b.ln()).0;
+            assert!((here - (gpytorch(a) - gpytorch(b))).abs() < 1e-12, "d = {d}");
+            assert!((p.log_space_mode() - (mu - s2)).abs() < 1e-15);
+        }
+        // Wider than Gamma(3, 6): a lengthscale of 3 is far less penalised.
+        let g = LengthscalePrior::Gamma.prior(2);
+        let s = LengthscalePrior::DimensionScaled.prior(2);
+        let drop = |p: Prior| {
+            p.log_density_log_space(p.log_space_mode()).0 - p.log_density_log_space(3f64.ln()).0
+        };
+        assert!(drop(s) < drop(g), "{} vs {}", drop(s), drop(g));
     }
 
     #[test]

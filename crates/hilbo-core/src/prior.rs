@@ -25,8 +25,8 @@
 //!   exponential tail `e^{-6 l}` stops an irrelevant input's lengthscale
 //!   from running off, which matters with 10 to 50 points in 6 dimensions.
 //!   (BoTorch's newer dimension-scaled `LogNormal(sqrt 2 + ln(d)/2, sqrt 3)`
-//!   targets dozens of dimensions; at `d <= 6` its median of about 10 is
-//!   much longer than the cube.)
+//!   is available as [`LengthscalePrior::DimensionScaled`], in the form
+//!   BoTorch's MAP fit actually optimises: see there.)
 //! - Signal variance: `LogNormal(0, 1)`: with standardised outputs the
 //!   variance of `f` is at most about 1 (less when the per-point noise takes
 //!   a share), so the prior is centred at 1 with 95 % in `[0.14, 7.1]`, in
@@ -172,6 +172,23 @@ impl Prior {
         }
     }
 
+    /// The mode of the density of `t = ln p`: `mu` for the log-normal,
+    /// `ln(shape / rate)` for the gamma.
+    ///
+    /// ```
+    /// # use hilbo_core::prior::Prior;
+    /// let g = Prior::gamma(3.0, 6.0)?;
+    /// assert!((g.log_space_mode() - 0.5f64.ln()).abs() < 1e-15);
+    /// assert!(g.log_density_log_space(g.log_space_mode()).1.abs() < 1e-12);
+    /// # Ok::<(), hilbo_core::prior::PriorError>(())
+    /// ```
+    pub fn log_space_mode(&self) -> f64 {
+        match self.0 {
+            PriorKind::LogNormal { mu, .. } => mu,
+            PriorKind::Gamma { shape, rate } => (shape / rate).ln(),
+        }
+    }
+
     /// The log density of `p` itself (no Jacobian); `-inf` for `p <= 0`.
     pub fn log_density(&self, p: f64) -> f64 {
         if p.is_nan() || p <= 0.0 {
@@ -179,6 +196,50 @@ impl Prior {
         }
         let t = p.ln();
         self.log_density_log_space(t).0 - t
+    }
+}
+
+/// Which prior the lengthscales get (unit-cube inputs, `d` dimensions).
+///
+/// - `gamma`: `Gamma(3, 6)` whatever `d` (the default; see the module docs);
+/// - `dimension_scaled`: BoTorch's `SingleTaskGP` default since 0.12 (after
+///   Hvarfner et al. 2024), `LogNormal(mu_d, sqrt 3)` with
+///   `mu_d = sqrt 2 + ln(d) / 2`, *as BoTorch's MAP fit uses it*. GPyTorch
+///   adds the log density of the lengthscale `l` itself,
+///   `-ln l - (ln l - mu_d)^2 / 6`, with no Jacobian for the change to the
+///   optimised variable; in `t = ln l` that is, up to a constant, a normal
+///   density with centre `mu_d - 3` and variance 3. Here the prior is a
+///   density of `t` ([`Prior::log_density_log_space`]), so the same
+///   objective is `LogNormal(mu_d - 3, sqrt 3)`: its mode is at
+///   `l = e^{mu_d - 3}`, 0.29 at `d = 2`, 0.41 at `d = 4`, 0.50 at `d = 6`,
+///   with a much wider spread than `Gamma(3, 6)` (95 % of the log-space
+///   mass within a factor `e^{3.4} = 30` of the mode). The distribution's
+///   own median `e^{mu_d}` (5.8 at `d = 2`, 10 at `d = 6`) is not what the
+///   MAP fit is drawn to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LengthscalePrior {
+    /// `Gamma(3, 6)`.
+    #[default]
+    Gamma,
+    /// BoTorch's MAP objective: `LogNormal(sqrt 2 + ln(d) / 2 - 3, sqrt 3)`
+    /// as a density of `ln l`.
+    DimensionScaled,
+}
+
+impl LengthscalePrior {
+    /// The prior for `dim` input dimensions (`dim >= 1`; 0 is read as 1).
+    pub fn prior(self, dim: usize) -> Prior {
+        match self {
+            LengthscalePrior::Gamma => Prior(PriorKind::Gamma {
+                shape: 3.0,
+                rate: 6.0,
+            }),
+            LengthscalePrior::DimensionScaled => Prior(PriorKind::LogNormal {
+                mu: std::f64::consts::SQRT_2 + 0.5 * (dim.max(1) as f64).ln() - 3.0,
+                sigma: 3f64.sqrt(),
+            }),
+        }
     }
 }
 

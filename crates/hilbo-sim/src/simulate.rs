@@ -92,14 +92,16 @@ use hilbo_core::Estimate;
 use hilbo_core::design::sobol;
 use hilbo_core::estimate::{Estimator, EstimatorError, ScalarKalman, ScalarKalmanConfig};
 use hilbo_core::mcmc::{McmcConfig, McmcError, compute_fully_bayesian};
-use hilbo_core::optimizer::{Optimizer, OptimizerError, OptimizerParams};
+use hilbo_core::kernel::KernelKind;
+use hilbo_core::optimizer::{IncumbentRule, Optimizer, OptimizerError, OptimizerParams};
+use hilbo_core::prior::{LengthscalePrior, Prior};
 use hilbo_core::stopping::{
-    CheckedRuleConfig, ExplorationTraces, FixedConfig, GittinsCache, GittinsConfig, OffsetConfig,
-    RuleConfig, RuleKind, StoppingError,
+    CheckedRuleConfig, ExplorationTraces, FixedConfig, GittinsCache, GittinsConfig, GittinsRule,
+    OffsetConfig, RuleConfig, RuleKind, StoppingError,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
+use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::functions::{Benchmark, FunctionError, MomentSource};
@@ -285,6 +287,118 @@ pub struct SimulationParams {
     /// of its seed.
     #[serde(default, skip_serializing_if = "is_false")]
     pub fully_bayesian: bool,
+    /// The GP model, acquisition search and incumbent (default
+    /// [`ModelOptions::thesis`]).
+    #[serde(default, skip_serializing_if = "ModelOptions::is_thesis")]
+    pub model: ModelOptions,
+}
+
+/// The model and search settings of the proposer that a simulation can vary
+/// (forwarded to [`OptimizerParams`]); the default is the thesis's model
+/// ([`ModelOptions::thesis`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ModelOptions {
+    /// Kernel family (thesis: Matérn 5/2).
+    pub kernel: KernelKind,
+    /// Lengthscale prior (thesis: `Gamma(3, 6)`).
+    pub lengthscale_prior: LengthscalePrior,
+    /// `sigma` of the `LogNormal(0, sigma)` signal-variance prior on
+    /// standardised outputs, `> 0` (thesis: 1).
+    pub signal_prior_sigma: f64,
+    /// Learn a homoscedastic noise on top of the per-point variances
+    /// (thesis: no).
+    pub learn_noise: bool,
+    /// Start a local acquisition search at the incumbent (thesis: yes).
+    pub incumbent_start: bool,
+    /// New acquisition candidates at every proposal (thesis: one set).
+    pub fresh_candidates: bool,
+    /// The incumbent rule (thesis: lowest posterior mean).
+    pub incumbent: IncumbentRule,
+}
+
+impl Default for ModelOptions {
+    fn default() -> Self {
+        Self::thesis()
+    }
+}
+
+impl ModelOptions {
+    /// The thesis's model: Matérn 5/2, `Gamma(3, 6)` lengthscales,
+    /// `LogNormal(0, 1)` signal variance, no learned noise, a local search
+    /// from the incumbent, one candidate set, the lowest posterior mean as
+    /// incumbent.
+    pub fn thesis() -> Self {
+        Self {
+            kernel: KernelKind::Matern52,
+            lengthscale_prior: LengthscalePrior::Gamma,
+            signal_prior_sigma: 1.0,
+            learn_noise: false,
+            incumbent_start: true,
+            fresh_candidates: false,
+            incumbent: IncumbentRule::PosteriorMean,
+        }
+    }
+
+    /// Whether these are the thesis's settings.
+    pub fn is_thesis(&self) -> bool {
+        *self == Self::thesis()
+    }
+
+    /// The settings that differ from the thesis's, as an id suffix:
+    /// `-se` / `-m32` / `-m12` (kernel), `-lsd` (dimension-scaled
+    /// lengthscale prior), `-sv0.1` (signal prior sigma), `-noise`,
+    /// `-noinc` (no search from the incumbent), `-fresh` (fresh candidates),
+    /// `-pen1` (penalised incumbent, `kappa = 1`).
+    pub fn suffix(&self) -> String {
+        let t = Self::thesis();
+        let mut id = String::new();
+        if self.kernel != t.kernel {
+            id.push_str(match self.kernel {
+                KernelKind::SquaredExponential => "-se",
+                KernelKind::Matern32 => "-m32",
+                KernelKind::Matern12 => "-m12",
+                KernelKind::Matern52 => "-m52",
+            });
+        }
+        if self.lengthscale_prior != t.lengthscale_prior {
+            id.push_str("-lsd");
+        }
+        if self.signal_prior_sigma != t.signal_prior_sigma {
+            id.push_str(&format!("-sv{}", self.signal_prior_sigma));
+        }
+        if self.learn_noise {
+            id.push_str("-noise");
+        }
+        if !self.incumbent_start {
+            id.push_str("-noinc");
+        }
+        if self.fresh_candidates {
+            id.push_str("-fresh");
+        }
+        if let IncumbentRule::Penalised { kappa } = self.incumbent {
+            id.push_str(&format!("-pen{kappa}"));
+        }
+        id
+    }
+
+    fn apply(&self, params: &mut OptimizerParams) -> Result<(), SimulationError> {
+        params.kernel = self.kernel;
+        params.lengthscale_prior = self.lengthscale_prior;
+        params.signal_variance_prior =
+            Prior::log_normal(0.0, self.signal_prior_sigma).map_err(|_| {
+                SimulationError::BadConfig {
+                    field: "model.signal_prior_sigma",
+                    value: self.signal_prior_sigma.to_string(),
+                    allowed: "finite and > 0",
+                }
+            })?;
+        params.learn_noise = self.learn_noise;
+        params.incumbent_start = self.incumbent_start;
+        params.fresh_candidates = self.fresh_candidates;
+        params.incumbent = self.incumbent;
+        Ok(())
+    }
 }
 
 fn is_false(b: &bool) -> bool {
@@ -324,6 +438,7 @@ impl SimulationParams {
             candidates: SIMULATION_CANDIDATES,
             restarts: SIMULATION_RESTARTS,
             fully_bayesian: false,
+            model: ModelOptions::thesis(),
         }
     }
 
@@ -345,7 +460,7 @@ impl SimulationParams {
     /// `-e4` (exploration), `-n30` (`N`), `-b900` (budget), `-r5`
     /// (`refit_every`), `-w3` (window), `-ta0.25` (adaptive Gittins `T`),
     /// `-c512` (candidates), `-l4` (local searches), `-mcmc` (fully
-    /// Bayesian proposals).
+    /// Bayesian proposals), then [`ModelOptions::suffix`].
     pub fn variant(&self) -> String {
         let mut id = String::new();
         let d = SimulationParams::thesis(self.function, self.rule, self.threshold, self.pw);
@@ -376,6 +491,7 @@ impl SimulationParams {
         if self.fully_bayesian {
             id.push_str("-mcmc");
         }
+        id.push_str(&self.model.suffix());
         id
     }
 
@@ -454,12 +570,13 @@ impl SimulationParams {
         if self.refit_every < 1 {
             return Err(bad("refit_every", "0".into(), ">= 1"));
         }
-        let optimizer = OptimizerParams {
+        let mut optimizer = OptimizerParams {
             refit_every: self.refit_every,
             candidates: self.candidates,
             restarts: self.restarts,
             ..OptimizerParams::default()
         };
+        self.model.apply(&mut optimizer)?;
         // Reject bad optimiser settings now rather than in the first trial.
         optimizer.clone().check()?;
         Ok(SimulationConfig {
@@ -589,6 +706,48 @@ fn stream(seed: u64, label: u64) -> ChaCha8Rng {
 const STREAM_EXPLORATION: u64 = 1;
 const STREAM_OPTIMISATION: u64 = 2;
 
+/// What a trial measures, fixed by its seed before it starts: the
+/// exploration design and one standard-normal draw per measurement of the
+/// budget.
+///
+/// Measurement `k` of the trial (counted from 0 over exploration and
+/// optimisation alike) observes `z_k = f(x) + sd * noise[k]`, `sd` the
+/// function's noise std. The first `E N` draws come from the trial's
+/// exploration stream, the rest from its optimisation stream, so the draws
+/// (and the exploration observations) are the same for every configuration
+/// of a trial with the same `E`, `N` and budget. Another implementation of
+/// the loop that reads these inputs (`hilbo simulate --dump-trials`) sees the
+/// same noise at its `k`-th measurement, whatever it proposes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrialInputs {
+    /// The `E` exploration points, in the space's units.
+    pub design: Vec<Vec<f64>>,
+    /// `B` standard-normal draws, consumed in measurement order.
+    pub noise: Vec<f64>,
+}
+
+/// The exploration design and noise draws of a trial with seed `seed`.
+///
+/// # Errors
+/// [`SimulationError::Optimizer`] if a design point cannot be mapped into
+/// the space (it always can: the design is in the unit cube).
+pub fn trial_inputs(config: &SimulationConfig, seed: u64) -> Result<TrialInputs, SimulationError> {
+    let p = &config.params;
+    let f = p.function;
+    let space = f.space();
+    let design = sobol(p.exploration, f.dim(), (seed & 0xFFFF_FFFF) as u32)
+        .iter()
+        .map(|u| space.from_unit(u).map_err(OptimizerError::from))
+        .collect::<Result<Vec<_>, _>>()?;
+    let explore = config.exploration_measurements();
+    let mut noise = Vec::with_capacity(config.budget);
+    let mut rng = stream(seed, STREAM_EXPLORATION);
+    noise.extend((0..explore).map(|_| -> f64 { StandardNormal.sample(&mut rng) }));
+    let mut rng = stream(seed, STREAM_OPTIMISATION);
+    noise.extend((explore..config.budget).map(|_| -> f64 { StandardNormal.sample(&mut rng) }));
+    Ok(TrialInputs { design, noise })
+}
+
 /// Run one trial of `config` with the trial seed `seed` (see
 /// [`trial_seed`]); Gittins tables come from `cache`.
 ///
@@ -604,18 +763,16 @@ pub fn run_trial(
 ) -> Result<TrialResult, SimulationError> {
     let p = &config.params;
     let f = p.function;
-    let n = p.max_measurements;
     let moments = f.moments(MomentSource::Thesis);
-    let noise = Normal::new(0.0, moments.std()).map_err(|_| SimulationError::BadConfig {
-        field: "noise std",
-        value: moments.std().to_string(),
-        allowed: "finite and > 0",
-    })?;
+    let sd = moments.std();
     let kf_config =
         ScalarKalmanConfig::simulation(moments.mean(), moments.variance(), p.pw.factor());
     let mut kf = ScalarKalman::new(kf_config)?;
     let space = f.space();
     let f_min = f.minimum();
+    let n = p.max_measurements;
+    let inputs = trial_inputs(config, seed)?;
+    let explore = config.exploration_measurements();
 
     let mut optimizer_params = config.optimizer.clone();
     optimizer_params.seed = (seed >> 32) as u32 ^ seed as u32;
@@ -623,44 +780,25 @@ pub fn run_trial(
 
     // Exploration: the same points and observations for every configuration
     // of this trial.
-    let design = sobol(p.exploration, f.dim(), (seed & 0xFFFF_FFFF) as u32);
-    let mut rng = stream(seed, STREAM_EXPLORATION);
-    let mut means = Vec::with_capacity(p.exploration);
-    let mut variances = Vec::with_capacity(p.exploration);
-    for u in &design {
-        let x = space.from_unit(u).map_err(OptimizerError::from)?;
-        let fx = f.value_unchecked(&x);
-        kf.reset();
-        let (mut m, mut v) = (Vec::with_capacity(n), Vec::with_capacity(n));
-        let mut last = None;
-        for step in 0..n {
-            let z = fx + noise.sample(&mut rng);
-            let e = kf.update(step as f64, z)?;
-            m.push(e.mean());
-            v.push(e.variance());
-            last = Some(e);
+    let (means, variances) = exploration_traces(config, &inputs, &mut kf)?;
+    for ((x, m), v) in inputs.design.iter().zip(&means).zip(&variances) {
+        if let (Some(m), Some(v)) = (m.last(), v.last()) {
+            opt.tell(x, *m, *v)?;
         }
-        if let Some(e) = last {
-            opt.tell(&x, e.mean(), e.variance())?;
-        }
-        means.push(m);
-        variances.push(v);
     }
-
-    let (rule_config, adaptive_thresholds) = match p.threshold {
-        Threshold::Adaptive if p.rule != RuleKind::Fixed => {
-            let traces = ExplorationTraces::new(&means, &variances)?;
-            let adapted = config.rule.adapt(&traces, p.adaptive_window, cache)?;
-            let values = match adapted.to_config() {
-                RuleConfig::SigmaOffset(c) => threshold_values(&c.offset),
-                RuleConfig::Gittins(c) => c.index_threshold.as_ref().and_then(threshold_values),
-                _ => None,
-            };
-            (adapted, values)
-        }
-        _ => (config.rule.clone(), None),
-    };
+    let (rule_config, adaptive_thresholds) = trial_rule(config, &means, &variances, cache)?;
     let mut rule = rule_config.build(cache)?;
+    let mut noise = inputs.noise[explore..].iter().copied();
+    let mut next_z = |fx: f64| -> Result<f64, SimulationError> {
+        // `inputs.noise` holds one draw per measurement of the budget, and
+        // the loop below never measures more than the budget.
+        let e = noise.next().ok_or(SimulationError::BadConfig {
+            field: "noise draws",
+            value: inputs.noise.len().to_string(),
+            allowed: "one per measurement of the budget",
+        })?;
+        Ok(fx + sd * e)
+    };
 
     let incumbent = opt.incumbent()?;
     let f0 = f.value_unchecked(&incumbent.x);
@@ -673,7 +811,6 @@ pub fn run_trial(
         }
     };
 
-    let mut rng = stream(seed, STREAM_OPTIMISATION);
     let remaining = config.budget - config.exploration_measurements();
     let mut regret = Vec::with_capacity(remaining);
     let mut evaluations = Vec::new();
@@ -693,8 +830,7 @@ pub fn run_trial(
         let mut step = 0;
         let (estimate, end) = loop {
             step += 1;
-            let z = fx + noise.sample(&mut rng);
-            let e: Estimate = kf.update(step as f64, z)?;
+            let e: Estimate = kf.update(step as f64, next_z(fx)?)?;
             let decision = rule.decide(step, &e, &incumbent_estimate)?;
             let budget_left = regret.len() + 1 < remaining;
             if decision.is_stop() || !budget_left {
@@ -728,6 +864,268 @@ pub fn run_trial(
         evaluations,
         initial_gap,
         adaptive_thresholds,
+    })
+}
+
+/// The filter's trace `(mu_t, sigma_t^2)`, `t = 1..N`, at every exploration
+/// point, from the first `E N` noise draws.
+fn exploration_traces(
+    config: &SimulationConfig,
+    inputs: &TrialInputs,
+    kf: &mut ScalarKalman,
+) -> Result<(Vec<Vec<f64>>, Vec<Vec<f64>>), SimulationError> {
+    let p = &config.params;
+    let f = p.function;
+    let n = p.max_measurements;
+    let sd = f.moments(MomentSource::Thesis).std();
+    let mut means = Vec::with_capacity(p.exploration);
+    let mut variances = Vec::with_capacity(p.exploration);
+    for (i, x) in inputs.design.iter().enumerate() {
+        let fx = f.value_unchecked(x);
+        kf.reset();
+        let (mut m, mut v) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for step in 0..n {
+            let e = inputs.noise.get(i * n + step).copied().ok_or(SimulationError::BadConfig {
+                field: "noise draws",
+                value: inputs.noise.len().to_string(),
+                allowed: "one per measurement of the budget",
+            })?;
+            let est = kf.update(step as f64, fx + sd * e)?;
+            m.push(est.mean());
+            v.push(est.variance());
+        }
+        means.push(m);
+        variances.push(v);
+    }
+    Ok((means, variances))
+}
+
+/// The rule of a trial: the configured one, or for adaptive thresholds the
+/// one Algorithm 2 derives from the exploration traces (with its per-step
+/// thresholds).
+fn trial_rule(
+    config: &SimulationConfig,
+    means: &[Vec<f64>],
+    variances: &[Vec<f64>],
+    cache: &GittinsCache,
+) -> Result<(CheckedRuleConfig, Option<Vec<f64>>), SimulationError> {
+    let p = &config.params;
+    Ok(match p.threshold {
+        Threshold::Adaptive if p.rule != RuleKind::Fixed => {
+            let traces = ExplorationTraces::new(means, variances)?;
+            let adapted = config.rule.adapt(&traces, p.adaptive_window, cache)?;
+            let values = match adapted.to_config() {
+                RuleConfig::SigmaOffset(c) => threshold_values(&c.offset),
+                RuleConfig::Gittins(c) => c.index_threshold.as_ref().and_then(threshold_values),
+                _ => None,
+            };
+            (adapted, values)
+        }
+        _ => (config.rule.clone(), None),
+    })
+}
+
+/// A stopping rule written out in full for another implementation of the
+/// loop: its thresholds per step and, for Gittins, its index table, so that
+/// the other loop needs no Gittins computation of its own.
+///
+/// At measurement `t` (1-based) of an evaluation with filter estimate
+/// `N(mu_t, sigma_t^2)` and incumbent `N(mu*, sigma*^2)`:
+///
+/// - `fixed`: stop at `t = N`;
+/// - `offset`: stop when `t >= min_measurements` and
+///   `(mu_t - mu*) / sqrt(sigma_t^2 + sigma*^2) > offset[t - 1]`, or at `N`;
+/// - `gittins`: `PI = Phi((mu* - mu_t) / sqrt(sigma_t^2 + sigma*^2))` is a
+///   success when `PI > success_threshold` (always when the threshold is 0);
+///   with `s` successes and `f` failures so far, stop when
+///   `t >= min_measurements` and `gittins_index[s][f] <= index_threshold[t - 1]`,
+///   or at `N`.
+///
+/// (With both variances zero the standardised difference is `+-inf` or 0 by
+/// the sign of `mu_t - mu*`.)
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RuleTable {
+    /// `fixed`, `offset` or `gittins`.
+    pub kind: RuleKind,
+    /// `N`.
+    pub max_measurements: usize,
+    /// The minimum number of measurements before a threshold stop.
+    pub min_measurements: usize,
+    /// Sigma-offset `K_t`, `t = 1..N`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub offset: Option<Vec<f64>>,
+    /// Gittins success threshold `T`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub success_threshold: Option<f64>,
+    /// Gittins `V_t`, `t = 1..N`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub index_threshold: Option<Vec<f64>>,
+    /// Gittins index `gittins_index[s][f]` for `s + f <= N`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gittins_index: Option<Vec<Vec<f64>>>,
+}
+
+impl RuleTable {
+    /// The table of a checked rule (Gittins tables from `cache`).
+    ///
+    /// # Errors
+    /// [`SimulationError::Stopping`] when a Gittins rule cannot be built.
+    pub fn new(rule: &CheckedRuleConfig, cache: &GittinsCache) -> Result<Self, SimulationError> {
+        let n = rule.max_measurements();
+        Ok(match rule {
+            CheckedRuleConfig::Fixed(_) => Self {
+                kind: RuleKind::Fixed,
+                max_measurements: n,
+                min_measurements: n,
+                offset: None,
+                success_threshold: None,
+                index_threshold: None,
+                gittins_index: None,
+            },
+            CheckedRuleConfig::SigmaOffset(p) => Self {
+                kind: RuleKind::Offset,
+                max_measurements: n,
+                min_measurements: p.min_measurements(),
+                offset: Some((1..=n).map(|t| p.offset_at(t)).collect()),
+                success_threshold: None,
+                index_threshold: None,
+                gittins_index: None,
+            },
+            CheckedRuleConfig::Gittins(p) => {
+                let g = GittinsRule::new(p, cache)?;
+                let table = g.table();
+                let mut index = Vec::with_capacity(n + 1);
+                for s in 0..=n {
+                    let row = (0..=n - s)
+                        .map(|f| table.index(s, f))
+                        .collect::<Result<Vec<_>, _>>()
+                        .map_err(StoppingError::from)?;
+                    index.push(row);
+                }
+                Self {
+                    kind: RuleKind::Gittins,
+                    max_measurements: n,
+                    min_measurements: p.min_measurements(),
+                    offset: None,
+                    success_threshold: Some(p.success_threshold().value()),
+                    index_threshold: Some((1..=n).map(|t| g.index_threshold_at(t)).collect()),
+                    gittins_index: Some(index),
+                }
+            }
+        })
+    }
+}
+
+/// hilbo's own outcome of a dumped trial.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DumpedResult {
+    /// `y_T`.
+    pub final_regret: f64,
+    /// `f(x_0) - f(x*)`.
+    pub initial_gap: f64,
+    /// Evaluations after exploration.
+    pub evaluations: usize,
+    /// Measurements after exploration.
+    pub measurements_used: usize,
+    /// The length of each evaluation after exploration.
+    pub lengths: Vec<usize>,
+}
+
+/// One trial written out for another implementation of the loop
+/// (`hilbo simulate --dump-trials DIR`, one JSON file per trial): the
+/// function, the filter, the exploration design, the noise draws, the rule
+/// with its thresholds, and hilbo's outcome.
+///
+/// A loop that follows these inputs measures the exploration point `i` at
+/// measurements `i N .. (i + 1) N`, then its own proposals, observing
+/// `f(x) + noise_std * noise[k]` at its `k`-th measurement (0-based, over
+/// the whole trial), filters every evaluation with a fresh [`ScalarKalman`]
+/// of `kalman`, and stops by `rule` until `budget` measurements are used.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrialDump {
+    /// The configuration's id ([`SimulationParams::id`]).
+    pub id: String,
+    /// The id without the model options ([`ModelOptions::suffix`]): the
+    /// same for every model variant of one trial protocol, whose dumps
+    /// differ in `hilbo` only.
+    pub cell: String,
+    /// The trial index.
+    pub trial: usize,
+    /// The trial seed.
+    pub seed: u64,
+    /// The benchmark function's name.
+    pub function: String,
+    /// Its box, per coordinate.
+    pub bounds: Vec<(f64, f64)>,
+    /// Its global minimum `f(x*)`.
+    pub minimum: f64,
+    /// The measurement noise std.
+    pub noise_std: f64,
+    /// The filter of every evaluation.
+    pub kalman: ScalarKalmanConfig,
+    /// `N`.
+    pub max_measurements: usize,
+    /// `B`.
+    pub budget: usize,
+    /// The exploration points (space units).
+    pub design: Vec<Vec<f64>>,
+    /// `f` at the exploration points (a check for the other loop's `f`).
+    pub design_values: Vec<f64>,
+    /// The standard-normal draws, one per measurement.
+    pub noise: Vec<f64>,
+    /// The stopping rule in use (after Algorithm 2, if adaptive).
+    pub rule: RuleTable,
+    /// hilbo's outcome.
+    pub hilbo: DumpedResult,
+}
+
+/// The dump of trial `trial` (seed `seed`) of `config`, with hilbo's result
+/// `result` of that trial.
+///
+/// # Errors
+/// As [`run_trial`].
+pub fn trial_dump(
+    config: &SimulationConfig,
+    trial: usize,
+    seed: u64,
+    cache: &GittinsCache,
+    result: &TrialResult,
+) -> Result<TrialDump, SimulationError> {
+    let p = &config.params;
+    let f = p.function;
+    let moments = f.moments(MomentSource::Thesis);
+    let kalman = ScalarKalmanConfig::simulation(moments.mean(), moments.variance(), p.pw.factor());
+    let mut kf = ScalarKalman::new(kalman)?;
+    let inputs = trial_inputs(config, seed)?;
+    let (means, variances) = exploration_traces(config, &inputs, &mut kf)?;
+    let (rule, _) = trial_rule(config, &means, &variances, cache)?;
+    Ok(TrialDump {
+        id: p.id(),
+        cell: SimulationParams {
+            model: ModelOptions::thesis(),
+            ..p.clone()
+        }
+        .id(),
+        trial,
+        seed,
+        function: f.name().to_string(),
+        bounds: f.bounds(),
+        minimum: f.minimum(),
+        noise_std: moments.std(),
+        kalman,
+        max_measurements: p.max_measurements,
+        budget: config.budget,
+        design_values: inputs.design.iter().map(|x| f.value_unchecked(x)).collect(),
+        design: inputs.design,
+        noise: inputs.noise,
+        rule: RuleTable::new(&rule, cache)?,
+        hilbo: DumpedResult {
+            final_regret: result.final_regret(),
+            initial_gap: result.initial_gap,
+            evaluations: result.evaluations_count(),
+            measurements_used: result.measurements_used(),
+            lengths: result.evaluations.iter().map(|e| e.length).collect(),
+        },
     })
 }
 
@@ -933,6 +1331,156 @@ mod tests {
             "adaptive".parse::<Threshold>().unwrap(),
             Threshold::Adaptive
         );
+    }
+
+    /// The rule of a dump, read as its docs say another loop must read it.
+    fn table_stops(t: &RuleTable, trace: &[Estimate], inc: &Estimate) -> usize {
+        let (mut s, mut f) = (0, 0);
+        for (i, e) in trace.iter().enumerate() {
+            let step = i + 1;
+            let z = hilbo_core::stopping::standardized_difference(e, inc);
+            let crossed = match t.kind {
+                RuleKind::Fixed => false,
+                RuleKind::Offset => z > t.offset.as_ref().unwrap()[i],
+                RuleKind::Gittins => {
+                    let pi = hilbo_core::stopping::standard_normal_cdf(-z);
+                    let thr = t.success_threshold.unwrap();
+                    if thr == 0.0 || pi > thr {
+                        s += 1;
+                    } else {
+                        f += 1;
+                    }
+                    t.gittins_index.as_ref().unwrap()[s][f] <= t.index_threshold.as_ref().unwrap()[i]
+                }
+            };
+            if (crossed && step >= t.min_measurements) || step >= t.max_measurements {
+                return step;
+            }
+        }
+        trace.len()
+    }
+
+    #[test]
+    fn dumped_rule_tables_stop_where_the_rules_stop() {
+        use rand::{Rng, SeedableRng};
+        let cache = GittinsCache::new();
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for (rule, t) in [
+            (RuleKind::Fixed, Threshold::Value(0.0)),
+            (RuleKind::Offset, Threshold::Value(0.5)),
+            (RuleKind::Gittins, Threshold::Value(0.5)),
+            (RuleKind::Gittins, Threshold::Value(0.0)),
+        ] {
+            let c = SimulationParams::thesis(Benchmark::Branin, rule, t, PwLevel::Exact)
+                .check()
+                .unwrap();
+            let table = RuleTable::new(&c.rule, &cache).unwrap();
+            assert_eq!(table.kind, rule);
+            let mut built = c.rule.build(&cache).unwrap();
+            let mut lengths = Vec::new();
+            for _ in 0..200 {
+                let inc = Estimate::new(rng.random_range(-1.0..1.0), rng.random_range(0.0..1.0))
+                    .unwrap();
+                let drift = rng.random_range(-0.1..0.1);
+                let trace: Vec<Estimate> = (1..=45)
+                    .map(|k| {
+                        let mean = drift * k as f64 + rng.random_range(-0.5..0.5);
+                        Estimate::new(mean, 1.0 / k as f64).unwrap()
+                    })
+                    .collect();
+                built.start_evaluation();
+                let mut stop = 45;
+                for (i, e) in trace.iter().enumerate() {
+                    if built.decide(i + 1, e, &inc).unwrap().is_stop() {
+                        stop = i + 1;
+                        break;
+                    }
+                }
+                assert_eq!(table_stops(&table, &trace, &inc), stop, "{rule:?} {t:?}");
+                lengths.push(stop);
+            }
+            // The traces exercise early stops for the threshold rules.
+            let early = lengths.iter().filter(|&&l| l < 45).count();
+            assert_eq!(early > 0, rule != RuleKind::Fixed && t != Threshold::Value(0.0));
+        }
+    }
+
+    #[test]
+    fn dumped_noise_is_consumed_in_measurement_order() {
+        // Replaying every evaluation of a trial from its dump (a fresh filter
+        // per evaluation, draw k at measurement k) gives the estimates the
+        // trial told its optimiser.
+        let cache = GittinsCache::new();
+        let c = small(RuleKind::Offset, Threshold::Value(0.25));
+        let seed = trial_seed(2, 0);
+        let r = run_trial(&c, 0, seed, &cache).unwrap();
+        let d = trial_dump(&c, 0, seed, &cache, &r).unwrap();
+        assert_eq!(d.noise.len(), c.budget());
+        assert_eq!(d.design.len(), 3);
+        assert_eq!(d.hilbo.measurements_used, c.budget() - 18);
+        let f = Benchmark::Branin;
+        for (x, v) in d.design.iter().zip(&d.design_values) {
+            assert_eq!(f.value_unchecked(x), *v);
+        }
+        let mut kf = ScalarKalman::new(d.kalman).unwrap();
+        let mut k = 18;
+        for e in &r.evaluations {
+            kf.reset();
+            let fx = f.value_unchecked(&e.x);
+            let mut last = None;
+            for step in 1..=e.length {
+                last = Some(kf.update(step as f64, fx + d.noise_std * d.noise[k]).unwrap());
+                k += 1;
+            }
+            let last = last.unwrap();
+            assert_eq!(last.mean(), e.mean);
+            assert_eq!(last.variance(), e.variance);
+        }
+        assert_eq!(k, c.budget());
+        // The draws are standard normal-ish and shared across rules.
+        let other = small(RuleKind::Gittins, Threshold::Value(0.5));
+        assert_eq!(trial_inputs(&other, seed).unwrap(), trial_inputs(&c, seed).unwrap());
+        let mean = d.noise.iter().sum::<f64>() / d.noise.len() as f64;
+        assert!(mean.abs() < 0.5, "{mean}");
+    }
+
+    #[test]
+    fn model_options_reach_the_optimiser_and_the_id() {
+        let base = SimulationParams::thesis(
+            Benchmark::Branin,
+            RuleKind::Fixed,
+            Threshold::Value(0.0),
+            PwLevel::Exact,
+        );
+        assert_eq!(base.id(), "branin-fixed-0-exact");
+        let p = SimulationParams {
+            model: ModelOptions {
+                kernel: KernelKind::SquaredExponential,
+                lengthscale_prior: LengthscalePrior::DimensionScaled,
+                signal_prior_sigma: 0.1,
+                incumbent: IncumbentRule::Penalised { kappa: 1.0 },
+                ..ModelOptions::thesis()
+            },
+            ..base.clone()
+        };
+        assert_eq!(p.id(), "branin-fixed-0-exact-se-lsd-sv0.1-pen1");
+        let c = p.check().unwrap();
+        assert_eq!(c.optimizer.kernel, KernelKind::SquaredExponential);
+        assert_eq!(c.optimizer.incumbent, IncumbentRule::Penalised { kappa: 1.0 });
+        let bad = SimulationParams {
+            model: ModelOptions {
+                signal_prior_sigma: 0.0,
+                ..ModelOptions::thesis()
+            },
+            ..base
+        };
+        assert!(matches!(
+            bad.check(),
+            Err(SimulationError::BadConfig {
+                field: "model.signal_prior_sigma",
+                ..
+            })
+        ));
     }
 
     #[test]

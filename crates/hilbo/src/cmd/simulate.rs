@@ -3,22 +3,28 @@
 //!
 //! `hilbo simulate --function F --rule fixed|offset|gittins --threshold T|adaptive
 //! --pw under|exact|over --trials N --seed S --out DIR [--json]
-//! [--max-measurements 45] [--exploration 8] [--budget B] [--refit-every K]`.
+//! [--max-measurements 45] [--exploration 8] [--budget B] [--refit-every K]
+//! [--dump-trials DIR]`.
 //!
 //! Writes `DIR/config.json` (the settings), `DIR/trial_NNNN.csv` (one row
 //! per measurement after exploration: `measurement,y,evaluation,step,end`)
 //! and `DIR/trials.csv` (per trial: final regret, evaluations, measurements
 //! used, mean evaluation length). `--json` prints the per-trial results,
-//! which depend on the seed only (no wall-clock figures).
+//! which depend on the seed only (no wall-clock figures). `--dump-trials DIR`
+//! writes each trial's inputs and hilbo's result for a reference loop
+//! (`bench/peers/paired.py`; see [`hilbo_sim::simulate::TrialDump`]).
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use hilbo_core::stopping::{GittinsCache, RuleKind};
+use hilbo_core::kernel::KernelKind;
+use hilbo_core::optimizer::IncumbentRule;
+use hilbo_core::prior::LengthscalePrior;
 use hilbo_sim::functions::Benchmark;
 use hilbo_sim::simulate::{
-    PwLevel, SIMULATION_CANDIDATES, SIMULATION_REFIT_EVERY, SIMULATION_RESTARTS, SimulationParams,
-    Threshold, TrialResult, run_trial, trial_csv, trial_seed,
+    ModelOptions, PwLevel, SIMULATION_CANDIDATES, SIMULATION_REFIT_EVERY, SIMULATION_RESTARTS, SimulationParams,
+    Threshold, TrialResult, run_trial, trial_csv, trial_dump, trial_seed,
 };
 use hilbo_sim::sweep::write_atomic;
 use serde::Serialize;
@@ -82,6 +88,36 @@ pub struct Args {
     /// averaged over 32 samples) instead of MAP.
     #[arg(long)]
     mcmc: bool,
+    /// Also write every trial's inputs for another implementation of the
+    /// loop to DIR/trial_NNNN.json: the exploration design, one
+    /// standard-normal noise draw per measurement (consumed in measurement
+    /// order), the filter, the rule with its thresholds and Gittins index
+    /// table, and hilbo's result.
+    #[arg(long)]
+    dump_trials: Option<PathBuf>,
+    /// GP kernel: matern52 (thesis), matern32, matern12 or se.
+    #[arg(long, default_value = "matern52")]
+    kernel: String,
+    /// Lengthscale prior: gamma (Gamma(3, 6), thesis) or dimension_scaled
+    /// (LogNormal(sqrt 2 + ln(d)/2, sqrt 3), BoTorch's default).
+    #[arg(long, default_value = "gamma")]
+    lengthscale_prior: String,
+    /// sigma of the LogNormal(0, sigma) signal-variance prior (thesis: 1).
+    #[arg(long, default_value_t = 1.0)]
+    signal_prior_sigma: f64,
+    /// Learn a homoscedastic noise on top of the per-point variances.
+    #[arg(long)]
+    learn_noise: bool,
+    /// Do not start a local acquisition search at the incumbent.
+    #[arg(long)]
+    no_incumbent_start: bool,
+    /// Draw new acquisition candidates at every proposal.
+    #[arg(long)]
+    fresh_candidates: bool,
+    /// Incumbent: the observed point of lowest posterior mean + KAPPA
+    /// posterior standard deviations (0: lowest posterior mean, the thesis).
+    #[arg(long, default_value_t = 0.0)]
+    incumbent_kappa: f64,
 }
 
 #[derive(Serialize)]
@@ -126,7 +162,36 @@ pub fn params(args: &Args) -> anyhow::Result<SimulationParams> {
         candidates: args.candidates,
         restarts: args.restarts,
         fully_bayesian: args.mcmc,
+        model: model_options(args)?,
         ..SimulationParams::thesis(function, rule, threshold, pw)
+    })
+}
+
+fn model_options(args: &Args) -> anyhow::Result<ModelOptions> {
+    let kernel: KernelKind = serde_json::from_value(serde_json::Value::String(args.kernel.clone()))
+        .map_err(|_| anyhow::anyhow!("--kernel must be matern52, matern32, matern12 or se"))?;
+    let lengthscale_prior: LengthscalePrior =
+        serde_json::from_value(serde_json::Value::String(args.lengthscale_prior.clone()))
+            .map_err(|_| anyhow::anyhow!("--lengthscale-prior must be gamma or dimension_scaled"))?;
+    anyhow::ensure!(
+        args.incumbent_kappa.is_finite() && args.incumbent_kappa >= 0.0,
+        "--incumbent-kappa must be finite and >= 0, got {}",
+        args.incumbent_kappa
+    );
+    Ok(ModelOptions {
+        kernel,
+        lengthscale_prior,
+        signal_prior_sigma: args.signal_prior_sigma,
+        learn_noise: args.learn_noise,
+        incumbent_start: !args.no_incumbent_start,
+        fresh_candidates: args.fresh_candidates,
+        incumbent: if args.incumbent_kappa > 0.0 {
+            IncumbentRule::Penalised {
+                kappa: args.incumbent_kappa,
+            }
+        } else {
+            IncumbentRule::PosteriorMean
+        },
     })
 }
 
@@ -147,6 +212,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             &args.out.join(format!("trial_{t:04}.csv")),
             trial_csv(&r).as_bytes(),
         )?;
+        if let Some(dir) = &args.dump_trials {
+            let dump = trial_dump(&config, t, trial_seed(args.seed, t), &cache, &r)
+                .with_context(|| format!("dump of trial {t}"))?;
+            write_atomic(
+                &dir.join(format!("trial_{t:04}.json")),
+                serde_json::to_string(&dump)?.as_bytes(),
+            )?;
+        }
         let s = summary(&r);
         table.push_str(&format!(
             "{},{:?},{},{},{:?}\n",
