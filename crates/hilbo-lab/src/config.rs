@@ -153,6 +153,45 @@ impl Default for ValidationSpec {
     }
 }
 
+/// How the session's final recommendation is chosen among the evaluated
+/// settings (`engine::recommend`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RecommendationRule {
+    /// The evaluated setting of lowest GP posterior mean (thesis 1.4, the
+    /// optimiser's incumbent).
+    LowestMean,
+    /// The lowest posterior mean among the evaluated settings whose posterior
+    /// standard deviation is at most `sd_ratio` times the smallest one.
+    WellMeasured,
+    /// The lowest `mean + penalty * sd` among the evaluated settings.
+    Penalised,
+}
+
+/// The final recommendation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecommendationSpec {
+    /// `lowest-mean`, `well-measured` or `penalised`.
+    pub rule: RecommendationRule,
+    /// `well-measured`: the largest posterior sd of a candidate, as a
+    /// multiple of the smallest posterior sd of an evaluated setting, in
+    /// [1, 100] (default 2).
+    pub sd_ratio: f64,
+    /// `penalised`: the weight of the posterior sd, in [0, 10] (default 1).
+    pub penalty: f64,
+}
+
+impl Default for RecommendationSpec {
+    fn default() -> Self {
+        Self {
+            rule: RecommendationRule::LowestMean,
+            sd_ratio: 2.0,
+            penalty: 1.0,
+        }
+    }
+}
+
 /// The experiment, as written in TOML (every field optional).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -205,6 +244,8 @@ pub struct ExperimentConfig {
     pub baseline: Option<Vec<f64>>,
     /// The optional validation phase.
     pub validation: Option<ValidationSpec>,
+    /// How the final recommendation is chosen.
+    pub recommendation: RecommendationSpec,
 }
 
 impl Default for ExperimentConfig {
@@ -230,6 +271,7 @@ impl Default for ExperimentConfig {
             body_mass_kg: None,
             baseline: None,
             validation: None,
+            recommendation: RecommendationSpec::default(),
         }
     }
 }
@@ -399,6 +441,18 @@ impl ExperimentConfig {
         if self.mcmc_burn_in > 2000 {
             return Err(bad("mcmc_burn_in", self.mcmc_burn_in, "in 0..=2000"));
         }
+        in_range(
+            "recommendation.sd_ratio",
+            self.recommendation.sd_ratio,
+            1.0,
+            100.0,
+        )?;
+        in_range(
+            "recommendation.penalty",
+            self.recommendation.penalty,
+            0.0,
+            10.0,
+        )?;
         let mut energy = EnergyEquation::preset(self.energy_equation);
         if let Some(kg) = self.body_mass_kg {
             in_range("body_mass_kg", kg, 20.0, 250.0)?;

@@ -98,7 +98,16 @@ impl VirtualBreaths {
     /// # Errors
     /// [`SubjectError`] if the subject cannot be built on `space`.
     pub fn new(config: VirtualConfig, space: &Space) -> Result<Self, SubjectError> {
-        let subject = VirtualSubject::new(config.seed, space)?;
+        Ok(Self::with_subject(
+            config,
+            VirtualSubject::new(config.seed, space)?,
+        ))
+    }
+
+    /// A stream of `subject` (e.g. a member of
+    /// [`hilbo_sim::population::Population`]) starting at session time 0 with
+    /// zero assistance; `config.seed` seeds the breaths.
+    pub fn with_subject(config: VirtualConfig, subject: VirtualSubject) -> Self {
         let m0 = subject.no_assistance_cost();
         let mut s = Self {
             config,
@@ -111,7 +120,7 @@ impl VirtualBreaths {
             next_time: 0.0,
         };
         s.next_time = s.interval(0);
-        Ok(s)
+        s
     }
 
     /// The subject.

@@ -6,7 +6,9 @@
 #![warn(missing_docs)]
 
 pub mod functions;
+pub mod population;
 pub mod report;
 pub mod simulate;
+pub mod study;
 pub mod subject;
 pub mod sweep;

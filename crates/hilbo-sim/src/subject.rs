@@ -20,13 +20,24 @@
 //! ```text
 //! c(x, t) = C_0 (1 - r B(x)) D(t)
 //!
-//! B(x)    = g(F) ((1 + kappa) h(x) - kappa)                 benefit, B(x*) = 1
+//! B(x)    = g(F) ((1 + kappa) h(x) - kappa) - eta (F / F*)^2   benefit; eta = 0: B(x*) = 1
 //! g(F)    = ((F / F*) exp(1 - F / F*))^2                    force response, g(0) = 0, max g(F*) = 1
 //! h(x)    = exp(-q(x) (1 + F / F*) / 4)                     timing/shape match, h = 1 on the optimal timing
 //! q(x)    = d_on^2 + d_pk^2 + d_off^2 - 2 rho_1 d_on d_pk - 2 rho_2 d_pk d_off + d_1^2 + d_2^2
 //! d_j     = (x_j - x*_j) / s_j
-//! D(t)    = 1 + delta (1 - exp(-t / tau)),  tau = 1800 s   fatigue drift
+//! D(t)    = 1 + delta (1 - exp(-t / tau_D)),  tau_D = 1800 s  fatigue drift
 //! ```
+//!
+//! `eta >= 0` is a **force-effort cost** (the wasted effort of carrying and
+//! resisting assistance, growing with force whether it is well timed or
+//! not). [`VirtualSubject::new`] has `eta = 0`, so its optimum is the ideal
+//! profile `x*` and `r` is the reduction there. With `eta > 0` (the members
+//! of [`crate::population`], built by [`VirtualSubject::from_traits`]) the
+//! optimal force lies below `F*`, the optimum `x_opt` is computed
+//! numerically ([`maximise_benefit`]) and `r = R / B(x_opt)`, so that the
+//! achievable reduction `1 - c(x_opt) / C_0` is the drawn `R` in every case.
+//! [`VirtualSubject::optimum`] is always the cost's minimiser,
+//! [`VirtualSubject::ideal`] the profile `x*`.
 //!
 //! - `C_0` is the cost of walking with the device and no assistance (zero
 //!   force), `r` the fractional reduction at the optimum: `c(x*, 0) = (1 - r) C_0`.
@@ -78,6 +89,8 @@
 //!   Science Robotics 3(15): participant-specific optima in peak and offset
 //!   timing, a 17.4 % mean reduction.
 
+use hilbo_core::design::sobol;
+use hilbo_core::optim::{LbfgsbConfig, minimize_box};
 use hilbo_core::space::Space;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha20Rng;
@@ -91,6 +104,16 @@ const FORCE: usize = 0;
 const ONSET: usize = 1;
 const PEAK: usize = 2;
 const OFFSET: usize = 3;
+
+/// Trait names of the ideal profile's coordinates (in errors).
+const IDEAL_FIELDS: [&str; DIM] = [
+    "ideal peak force",
+    "ideal onset",
+    "ideal peak timing",
+    "ideal offset timing",
+    "ideal curvature 1",
+    "ideal curvature 2",
+];
 
 /// Fatigue time constant `tau` in seconds.
 pub const FATIGUE_TAU_S: f64 = 1800.0;
@@ -140,6 +163,17 @@ pub enum SubjectError {
     /// Session time negative or not finite.
     #[error("session time {0} s must be finite and >= 0")]
     BadTime(f64),
+    /// A subject trait is outside its range.
+    #[error("subject trait {field} = {value} is outside its range")]
+    BadTrait {
+        /// The trait.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// The numerical search for the optimum failed.
+    #[error("the search for the optimum found no finite benefit")]
+    Search,
 }
 
 /// A steady-state metabolic cost landscape over device settings.
@@ -177,17 +211,55 @@ pub trait Landscape {
 pub struct VirtualSubject {
     seed: u64,
     no_assistance_w: f64,
+    /// The achievable reduction `R = r max B`.
     reduction: f64,
+    /// The scale `r` of the benefit in the cost.
+    scale: f64,
+    /// The ideal profile `x*` of the benefit terms.
+    ideal: [f64; DIM],
+    /// The minimiser of the cost (equal to `ideal` without effort cost).
     optimum: [f64; DIM],
     /// Widths of the timing and curvature terms, coordinates 1..6.
     widths: [f64; DIM],
     rho_onset_peak: f64,
     rho_peak_offset: f64,
     kappa: f64,
+    /// Force-effort weight `eta`.
+    effort: f64,
     delta: f64,
+    fatigue_tau_s: f64,
 }
 
-fn uniform(rng: &mut ChaCha20Rng, lo: f64, hi: f64) -> f64 {
+/// Everything person-specific about a virtual subject, before its optimum is
+/// computed ([`VirtualSubject::from_traits`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SubjectTraits {
+    /// The seed the traits were drawn from (reported by [`VirtualSubject::seed`]).
+    pub seed: u64,
+    /// `C_0`, the no-assistance cost (W), positive.
+    pub no_assistance_w: f64,
+    /// The achievable reduction `R` at the optimum, in (0, 1).
+    pub reduction: f64,
+    /// The ideal profile `x*` (the benefit's maximiser), inside the space.
+    pub ideal: [f64; DIM],
+    /// Widths `s_j` of the timing and curvature terms (coordinates 1..6;
+    /// coordinate 0 is unused), positive.
+    pub widths: [f64; DIM],
+    /// Onset-peak coupling `rho_1`.
+    pub rho_onset_peak: f64,
+    /// Peak-offset coupling `rho_2`, with `rho_1^2 + rho_2^2 < 1`.
+    pub rho_peak_offset: f64,
+    /// Cost of mistimed assistance `kappa`, `>= 0`.
+    pub kappa: f64,
+    /// Force-effort weight `eta >= 0` (wasted effort of carrying force).
+    pub effort: f64,
+    /// Drift of the cost over the first 40 minutes (`D(2400 s) - 1`), `> -0.5`.
+    pub drift_rise_40_min: f64,
+    /// Time constant of the drift (s), positive.
+    pub fatigue_tau_s: f64,
+}
+
+pub(crate) fn uniform(rng: &mut ChaCha20Rng, lo: f64, hi: f64) -> f64 {
     lo + (hi - lo) * rng.random::<f64>()
 }
 
@@ -201,40 +273,11 @@ impl VirtualSubject {
     /// or [`SubjectError::NoOrderedOptimum`] when the timing bounds cannot hold
     /// an ordered optimum.
     pub fn new(seed: u64, space: &Space) -> Result<Self, SubjectError> {
-        if space.dim() != DIM {
-            return Err(SubjectError::WrongSpaceDimension(space.dim()));
-        }
-        let p = space.parameters();
-        if p[FORCE].lower() < 0.0 {
-            return Err(SubjectError::NegativeForceBound(p[FORCE].lower()));
-        }
+        check_space(space)?;
         let mut rng = ChaCha20Rng::seed_from_u64(seed);
         let no_assistance_w = uniform(&mut rng, 300.0, 420.0);
         let reduction = uniform(&mut rng, 0.20, 0.35);
-        let inner =
-            |rng: &mut ChaCha20Rng, j: usize| p[j].lower() + uniform(rng, 0.2, 0.8) * p[j].width();
-        let mut optimum = [0.0; DIM];
-        for (j, o) in optimum.iter_mut().enumerate() {
-            *o = inner(&mut rng, j);
-        }
-        let ordered = |o: &[f64; DIM]| o[ONSET] + 5.0 < o[PEAK] && o[PEAK] < o[OFFSET] - 5.0;
-        let mut tries = 0;
-        while !ordered(&optimum) {
-            tries += 1;
-            if tries > 10_000 {
-                return Err(SubjectError::NoOrderedOptimum {
-                    onset_lower: p[ONSET].lower(),
-                    onset_upper: p[ONSET].upper(),
-                    peak_lower: p[PEAK].lower(),
-                    peak_upper: p[PEAK].upper(),
-                    offset_lower: p[OFFSET].lower(),
-                    offset_upper: p[OFFSET].upper(),
-                });
-            }
-            for j in [ONSET, PEAK, OFFSET] {
-                optimum[j] = inner(&mut rng, j);
-            }
-        }
+        let ideal = draw_ideal(&mut rng, space, &[(0.2, 0.8); DIM])?;
         let widths = [
             1.0,
             uniform(&mut rng, 8.0, 13.0),
@@ -247,18 +290,107 @@ impl VirtualSubject {
         let rho_peak_offset = uniform(&mut rng, 0.3, 0.6);
         let kappa = uniform(&mut rng, 0.2, 0.4);
         let rise_40_min = uniform(&mut rng, 0.02, 0.05);
-        let delta = rise_40_min / (1.0 - (-2400.0 / FATIGUE_TAU_S).exp());
-        Ok(Self {
-            seed,
-            no_assistance_w,
-            reduction,
-            optimum,
-            widths,
-            rho_onset_peak,
-            rho_peak_offset,
-            kappa,
+        Self::from_traits(
+            &SubjectTraits {
+                seed,
+                no_assistance_w,
+                reduction,
+                ideal,
+                widths,
+                rho_onset_peak,
+                rho_peak_offset,
+                kappa,
+                effort: 0.0,
+                drift_rise_40_min: rise_40_min,
+                fatigue_tau_s: FATIGUE_TAU_S,
+            },
+            space,
+        )
+    }
+
+    /// The subject with these traits. Without an effort cost (`eta = 0`) the
+    /// optimum is the ideal profile and `r = R` exactly. With one, the
+    /// optimum is computed numerically ([`maximise_benefit`]: a dense
+    /// scrambled-Sobol search of the space plus a bounded quasi-Newton polish
+    /// of the best candidates) and `r = R / max B`, so the cost at the
+    /// optimum is `(1 - R) C_0` whatever the effort.
+    ///
+    /// # Errors
+    /// [`SubjectError::WrongSpaceDimension`], [`SubjectError::NegativeForceBound`],
+    /// [`SubjectError::BadTrait`] for a trait outside its stated range or an
+    /// ideal profile outside `space`.
+    pub fn from_traits(traits: &SubjectTraits, space: &Space) -> Result<Self, SubjectError> {
+        check_space(space)?;
+        let t = traits;
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        let checks: [(&'static str, f64, bool); 9] = [
+            (
+                "no_assistance_w",
+                t.no_assistance_w,
+                positive(t.no_assistance_w),
+            ),
+            (
+                "reduction",
+                t.reduction,
+                t.reduction.is_finite() && t.reduction > 0.0 && t.reduction < 1.0,
+            ),
+            ("kappa", t.kappa, t.kappa.is_finite() && t.kappa >= 0.0),
+            ("effort", t.effort, t.effort.is_finite() && t.effort >= 0.0),
+            (
+                "drift_rise_40_min",
+                t.drift_rise_40_min,
+                t.drift_rise_40_min.is_finite() && t.drift_rise_40_min > -0.5,
+            ),
+            ("fatigue_tau_s", t.fatigue_tau_s, positive(t.fatigue_tau_s)),
+            (
+                "rho_onset_peak^2 + rho_peak_offset^2",
+                t.rho_onset_peak.powi(2) + t.rho_peak_offset.powi(2),
+                t.rho_onset_peak.powi(2) + t.rho_peak_offset.powi(2) < 1.0,
+            ),
+            (
+                "widths",
+                t.widths[1..].iter().copied().fold(f64::INFINITY, f64::min),
+                t.widths[1..].iter().all(|w| positive(*w)),
+            ),
+            ("ideal peak force", t.ideal[FORCE], positive(t.ideal[FORCE])),
+        ];
+        if let Some((field, value, _)) = checks.iter().find(|c| !c.2) {
+            return Err(SubjectError::BadTrait {
+                field,
+                value: *value,
+            });
+        }
+        if let Some((j, v)) = t.ideal.iter().enumerate().find(|(j, v)| {
+            let p = &space.parameters()[*j];
+            !(v.is_finite() && **v >= p.lower() && **v <= p.upper())
+        }) {
+            return Err(SubjectError::BadTrait {
+                field: IDEAL_FIELDS[j],
+                value: *v,
+            });
+        }
+        let delta = t.drift_rise_40_min / (1.0 - (-2400.0 / t.fatigue_tau_s).exp());
+        let mut s = Self {
+            seed: t.seed,
+            no_assistance_w: t.no_assistance_w,
+            reduction: t.reduction,
+            scale: t.reduction,
+            ideal: t.ideal,
+            optimum: t.ideal,
+            widths: t.widths,
+            rho_onset_peak: t.rho_onset_peak,
+            rho_peak_offset: t.rho_peak_offset,
+            kappa: t.kappa,
+            effort: t.effort,
             delta,
-        })
+            fatigue_tau_s: t.fatigue_tau_s,
+        };
+        if t.effort > 0.0 {
+            let (x, best) = maximise_benefit(&s, space, t.seed)?;
+            s.optimum.copy_from_slice(&x);
+            s.scale = t.reduction / best;
+        }
+        Ok(s)
     }
 
     /// The seed the subject was drawn from.
@@ -266,13 +398,36 @@ impl VirtualSubject {
         self.seed
     }
 
-    /// The person-specific optimal setting `x*`.
+    /// The person-specific optimal setting: the minimiser of the cost (at
+    /// every session time, since the drift is a common factor).
     pub fn optimum(&self) -> &[f64] {
         &self.optimum
     }
 
-    /// Fractional reduction `r` of the cost at the optimum against no
-    /// assistance (at equal session time), in `[0.20, 0.35]`.
+    /// The ideal profile `x*` of the benefit terms (the optimum without the
+    /// effort cost).
+    pub fn ideal(&self) -> &[f64] {
+        &self.ideal
+    }
+
+    /// The force-effort weight `eta` (0 for [`VirtualSubject::new`]).
+    pub fn effort(&self) -> f64 {
+        self.effort
+    }
+
+    /// The cost of mistimed assistance `kappa`.
+    pub fn kappa(&self) -> f64 {
+        self.kappa
+    }
+
+    /// The timing and curvature widths `s_1..s_5` (coordinates 1..6).
+    pub fn widths(&self) -> &[f64] {
+        &self.widths[1..]
+    }
+
+    /// Fractional reduction `R` of the cost at the optimum against no
+    /// assistance (at equal session time); in `[0.20, 0.35]` for
+    /// [`VirtualSubject::new`].
     pub fn reduction(&self) -> f64 {
         self.reduction
     }
@@ -283,13 +438,24 @@ impl VirtualSubject {
         self.no_assistance_w
     }
 
-    /// The cost (W) at the optimum at the start of the session, `(1 - r) C_0`.
+    /// The cost (W) at the optimum at the start of the session, `(1 - R) C_0`.
     pub fn optimal_cost(&self) -> f64 {
         self.no_assistance_w * (1.0 - self.reduction)
     }
 
-    /// The fatigue factor `D(t)` (1 at `t = 0`, rising by 2-5 % over 40
-    /// minutes).
+    /// The share of the achievable reduction that setting `x` reaches:
+    /// `(C_0 - c(x, t)) / (C_0 - c(x_opt, t))`, the same at every `t`. 1 at
+    /// the optimum, 0 for no assistance, negative for a setting worse than
+    /// none.
+    ///
+    /// # Errors
+    /// As [`VirtualSubject::benefit`].
+    pub fn share_of_reduction(&self, x: &[f64]) -> Result<f64, SubjectError> {
+        Ok(self.scale * self.benefit(x)? / self.reduction)
+    }
+
+    /// The drift factor `D(t)` (1 at `t = 0`; rising by 2-5 % over 40
+    /// minutes for [`VirtualSubject::new`]).
     ///
     /// # Errors
     /// [`SubjectError::BadTime`] for a negative or non-finite time.
@@ -297,7 +463,7 @@ impl VirtualSubject {
         if !(session_time_s.is_finite() && session_time_s >= 0.0) {
             return Err(SubjectError::BadTime(session_time_s));
         }
-        Ok(1.0 + self.delta * (1.0 - (-session_time_s / FATIGUE_TAU_S).exp()))
+        Ok(1.0 + self.delta * (1.0 - (-session_time_s / self.fatigue_tau_s).exp()))
     }
 
     /// The steady-state cost (W) of `x` at `session_time_s`:
@@ -309,10 +475,11 @@ impl VirtualSubject {
     pub fn steady_state_cost(&self, x: &[f64], session_time_s: f64) -> Result<f64, SubjectError> {
         let drift = self.drift(session_time_s)?;
         let b = self.benefit(x)?;
-        Ok(self.no_assistance_w * (1.0 - self.reduction * b) * drift)
+        Ok(self.no_assistance_w * (1.0 - self.scale * b) * drift)
     }
 
-    /// The benefit `B(x)` in `[-kappa, 1]` (1 only at the optimum).
+    /// The benefit `B(x) = g(F) ((1 + kappa) h(x) - kappa) - eta (F / F*)^2`
+    /// (at most 1, reached only at the optimum when `eta = 0`).
     ///
     /// # Errors
     /// [`SubjectError::WrongDimension`], [`SubjectError::NonFiniteSetting`] or
@@ -327,18 +494,136 @@ impl VirtualSubject {
         if x[FORCE] < 0.0 {
             return Err(SubjectError::NegativeForce(x[FORCE]));
         }
-        let f = x[FORCE] / self.optimum[FORCE];
+        let f = x[FORCE] / self.ideal[FORCE];
         let g = (f * (1.0 - f).exp()).powi(2);
         let mut d = [0.0; DIM - 1];
         for (j, dj) in d.iter_mut().enumerate() {
-            *dj = (x[j + 1] - self.optimum[j + 1]) / self.widths[j + 1];
+            *dj = (x[j + 1] - self.ideal[j + 1]) / self.widths[j + 1];
         }
         let q = d.iter().map(|v| v * v).sum::<f64>()
             - 2.0 * self.rho_onset_peak * d[0] * d[1]
             - 2.0 * self.rho_peak_offset * d[1] * d[2];
         let h = (-q * (1.0 + f) / 4.0).exp();
-        Ok(g * ((1.0 + self.kappa) * h - self.kappa))
+        Ok(g * ((1.0 + self.kappa) * h - self.kappa) - self.effort * f * f)
     }
+}
+
+fn check_space(space: &Space) -> Result<(), SubjectError> {
+    if space.dim() != DIM {
+        return Err(SubjectError::WrongSpaceDimension(space.dim()));
+    }
+    let p = space.parameters();
+    if p[FORCE].lower() < 0.0 {
+        return Err(SubjectError::NegativeForceBound(p[FORCE].lower()));
+    }
+    Ok(())
+}
+
+/// An ideal profile: coordinate `j` uniform on the fraction `inner[j]` of
+/// its range, the timings redrawn until `t_on + 5 < t_pk < t_off - 5`.
+pub(crate) fn draw_ideal(
+    rng: &mut ChaCha20Rng,
+    space: &Space,
+    inner: &[(f64, f64); DIM],
+) -> Result<[f64; DIM], SubjectError> {
+    let p = space.parameters();
+    let draw = |rng: &mut ChaCha20Rng, j: usize| {
+        p[j].lower() + uniform(rng, inner[j].0, inner[j].1) * p[j].width()
+    };
+    let mut ideal = [0.0; DIM];
+    for (j, o) in ideal.iter_mut().enumerate() {
+        *o = draw(rng, j);
+    }
+    let ordered = |o: &[f64; DIM]| o[ONSET] + 5.0 < o[PEAK] && o[PEAK] < o[OFFSET] - 5.0;
+    let mut tries = 0;
+    while !ordered(&ideal) {
+        tries += 1;
+        if tries > 10_000 {
+            return Err(SubjectError::NoOrderedOptimum {
+                onset_lower: p[ONSET].lower(),
+                onset_upper: p[ONSET].upper(),
+                peak_lower: p[PEAK].lower(),
+                peak_upper: p[PEAK].upper(),
+                offset_lower: p[OFFSET].lower(),
+                offset_upper: p[OFFSET].upper(),
+            });
+        }
+        for j in [ONSET, PEAK, OFFSET] {
+            ideal[j] = draw(rng, j);
+        }
+    }
+    Ok(ideal)
+}
+
+/// Points of the dense search in [`maximise_benefit`].
+pub const DENSE_POINTS: usize = 8192;
+/// Best dense candidates polished in [`maximise_benefit`].
+pub const POLISHED: usize = 8;
+
+/// The maximiser of `B` over `space` and its value: `B` at [`DENSE_POINTS`]
+/// scrambled Sobol points (seeded by `seed`) and at the ideal profile, then
+/// bounded L-BFGS ([`minimize_box`], central-difference gradients in unit
+/// coordinates) from the [`POLISHED`] best of them; the best polished point.
+///
+/// # Errors
+/// [`SubjectError::Search`] if no polish succeeds (never for a valid subject).
+pub fn maximise_benefit(
+    subject: &VirtualSubject,
+    space: &Space,
+    seed: u64,
+) -> Result<(Vec<f64>, f64), SubjectError> {
+    let value = |u: &[f64]| -> f64 {
+        match space.from_unit(u) {
+            Ok(x) => subject.benefit(&x).unwrap_or(f64::NEG_INFINITY),
+            Err(_) => f64::NEG_INFINITY,
+        }
+    };
+    let mut starts: Vec<(f64, Vec<f64>)> = sobol(DENSE_POINTS, DIM, seed as u32)
+        .into_iter()
+        .map(|u| (value(&u), u))
+        .collect();
+    if let Ok(u) = space.to_unit(&subject.ideal) {
+        starts.push((value(&u), u));
+    }
+    starts.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let lower = [0.0; DIM];
+    let upper = [1.0; DIM];
+    let config = LbfgsbConfig {
+        projected_gradient_tolerance: 1e-9,
+        relative_function_tolerance: 1e-15,
+        ..LbfgsbConfig::default()
+    };
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    for (v0, u0) in starts.into_iter().take(POLISHED) {
+        let objective = |u: &[f64], g: &mut [f64]| {
+            let h = 1e-7;
+            let mut y = u.to_vec();
+            for j in 0..DIM {
+                let (lo, hi) = ((u[j] - h).max(0.0), (u[j] + h).min(1.0));
+                y[j] = hi;
+                let fh = value(&y);
+                y[j] = lo;
+                let fl = value(&y);
+                y[j] = u[j];
+                g[j] = -(fh - fl) / (hi - lo);
+            }
+            -value(u)
+        };
+        let Ok(m) = minimize_box(objective, &u0, &lower, &upper, &config) else {
+            continue;
+        };
+        let (v, u) = if -m.value >= v0 {
+            (-m.value, m.x)
+        } else {
+            (v0, u0)
+        };
+        if best.as_ref().is_none_or(|b| v > b.0) {
+            best = Some((v, u));
+        }
+    }
+    let (v, u) = best.ok_or(SubjectError::Search)?;
+    let x = space.from_unit(&u).map_err(|_| SubjectError::Search)?;
+    Ok((x, v))
 }
 
 impl Landscape for VirtualSubject {
@@ -521,6 +806,94 @@ mod tests {
             VirtualSubject::new(0, &overlapping),
             Err(SubjectError::NoOrderedOptimum { .. })
         ));
+    }
+
+    fn traits(effort: f64) -> SubjectTraits {
+        SubjectTraits {
+            seed: 4,
+            no_assistance_w: 350.0,
+            reduction: 0.3,
+            ideal: [200.0, 4.0, 24.0, 47.0, 0.4, 0.6],
+            widths: [1.0, 10.0, 7.0, 11.0, 0.5, 0.55],
+            rho_onset_peak: 0.2,
+            rho_peak_offset: 0.45,
+            kappa: 0.3,
+            effort,
+            drift_rise_40_min: 0.03,
+            fatigue_tau_s: 1800.0,
+        }
+    }
+
+    /// With an effort cost the optimum is at the ideal timings and curvatures
+    /// and at the force `f F*` solving `exp(2 (1 - f)) (1 - f) = eta` (the
+    /// stationary point of `f^2 exp(2 (1 - f)) - eta f^2` on the ideal
+    /// timing, where `h = 1`); the numerical search finds it, and the cost
+    /// there is `(1 - R) C_0`.
+    #[test]
+    fn numerical_optimum_matches_the_force_equation() {
+        for eta in [0.05, 0.15, 0.3] {
+            let v = VirtualSubject::from_traits(&traits(eta), &space()).unwrap();
+            let (mut lo, mut hi) = (0.0, 1.0);
+            for _ in 0..100 {
+                let f: f64 = 0.5 * (lo + hi);
+                if (2.0 * (1.0 - f)).exp() * (1.0 - f) > eta {
+                    lo = f;
+                } else {
+                    hi = f;
+                }
+            }
+            let f = 0.5 * (lo + hi);
+            let x = v.optimum();
+            assert!(
+                (x[FORCE] - 200.0 * f).abs() < 0.05,
+                "eta {eta}: {} vs {}",
+                x[FORCE],
+                200.0 * f
+            );
+            for j in 1..DIM {
+                let w = space().parameters()[j].width();
+                assert!(
+                    (x[j] - v.ideal()[j]).abs() < 1e-4 * w,
+                    "eta {eta}, {j}: {x:?}"
+                );
+            }
+            let c = v.steady_state_cost(x, 0.0).unwrap();
+            assert!((c - v.optimal_cost()).abs() < 1e-9 * c);
+            assert!((v.share_of_reduction(x).unwrap() - 1.0).abs() < 1e-12);
+            let mut ideal = v.ideal().to_vec();
+            ideal[FORCE] = 200.0;
+            assert!(v.steady_state_cost(&ideal, 0.0).unwrap() > c);
+        }
+        // Without effort the traits give the ideal profile exactly.
+        let v = VirtualSubject::from_traits(&traits(0.0), &space()).unwrap();
+        assert_eq!(v.optimum(), v.ideal());
+        assert_eq!(v.reduction(), 0.3);
+    }
+
+    #[test]
+    fn bad_traits_are_named() {
+        let mut t = traits(0.1);
+        t.reduction = 1.2;
+        assert!(matches!(
+            VirtualSubject::from_traits(&t, &space()),
+            Err(SubjectError::BadTrait {
+                field: "reduction",
+                ..
+            })
+        ));
+        let mut t = traits(0.1);
+        t.ideal[2] = 50.0;
+        assert!(matches!(
+            VirtualSubject::from_traits(&t, &space()),
+            Err(SubjectError::BadTrait {
+                field: "ideal peak timing",
+                ..
+            })
+        ));
+        let mut t = traits(0.1);
+        t.rho_peak_offset = 0.99;
+        t.rho_onset_peak = 0.5;
+        assert!(VirtualSubject::from_traits(&t, &space()).is_err());
     }
 
     proptest! {

@@ -42,6 +42,8 @@ enum Command {
     Profile(cmd::profile::Args),
     /// One configuration of the time-budgeted simulation, many trials.
     Simulate(cmd::simulate::Args),
+    /// The live protocol on the virtual population, paired across configurations.
+    Study(cmd::study::Args),
     /// A grid of simulated configurations (Appendix D), resumable, in shards.
     Sweep(cmd::sweep::Args),
     /// Report of a sweep folder: merged results, figures, summary table.
@@ -61,6 +63,7 @@ fn main() -> ExitCode {
         Command::Function(a) => cmd::function::run(a),
         Command::Profile(a) => cmd::profile::run(a),
         Command::Simulate(a) => cmd::simulate::run(a),
+        Command::Study(a) => cmd::study::run(a),
         Command::Sweep(a) => cmd::sweep::run(a),
         Command::Report(a) => cmd::report::run(a),
     };

@@ -29,6 +29,9 @@ pub fn print_session_summary(heading: &str, s: &Summary) {
             c.mean, s.unit, c.lower95, c.upper95
         );
     }
+    if let Some(r) = &s.recommendation {
+        println!("  chosen by       {}", r.reason);
+    }
     if let (Some(b), Some(r)) = (&s.baseline_cost, s.reduction_pct) {
         println!(
             "  reduction       {r:.1} % against the baseline ({:.1} {})",

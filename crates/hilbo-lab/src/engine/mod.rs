@@ -77,7 +77,10 @@ use hilbo_core::stopping::{
 use crate::config::{CheckedExperiment, Condition};
 use crate::device::{DeviceCommand, ProfileParams};
 
+mod recommend;
 mod serde_nan;
+
+pub use recommend::{Candidate, Recommendation, recommend};
 pub mod view;
 
 /// The session phase.
@@ -492,7 +495,8 @@ impl From<Estimate> for CostInterval {
 /// The final summary of a session.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
-    /// The best setting (the incumbent), if any evaluation was told.
+    /// The recommended setting ([`Summary::recommendation`]), if any
+    /// evaluation was told.
     pub best_setting: Option<Vec<f64>>,
     /// Its GP posterior cost.
     pub best_cost: Option<CostInterval>,
@@ -534,6 +538,10 @@ pub struct Summary {
     /// results ([`validation_reductions`]).
     #[serde(default)]
     pub validation_reductions: Vec<ValidationReduction>,
+    /// How the best setting was chosen ([`recommend`]): the rule, the
+    /// chosen candidate, the runner-up and the reason.
+    #[serde(default)]
+    pub recommendation: Option<Recommendation>,
 }
 
 /// What the engine asks the world to do.
@@ -1494,8 +1502,8 @@ impl Engine {
         };
         self.validation_next += 1;
         let setting = match &self.config.validation()[ci] {
-            Condition::Best => match self.optimizer.incumbent() {
-                Ok(i) if guard_ok(&self.config, &i.x) => Some(i.x),
+            Condition::Best => match self.recommendation() {
+                Some(r) if guard_ok(&self.config, &r.chosen.setting) => Some(r.chosen.setting),
                 _ => {
                     self.alarm(
                         AlarmKind::ProposalFailed,
@@ -1531,8 +1539,18 @@ impl Engine {
         out.push(Action::SessionFinished(summary));
     }
 
+    /// The final recommendation under the configured rule.
+    fn recommendation(&mut self) -> Option<Recommendation> {
+        recommend(
+            &mut self.optimizer,
+            &self.evaluations,
+            &self.config.raw().recommendation,
+            self.config.energy().unit(),
+        )
+    }
+
     fn build_summary(&mut self) -> Summary {
-        let incumbent = self.optimizer.incumbent().ok();
+        let recommendation = self.recommendation();
         let baseline_setting = self
             .config
             .raw()
@@ -1542,9 +1560,9 @@ impl Engine {
         let baseline_cost = baseline_setting
             .as_ref()
             .and_then(|x| self.optimizer.predict(x).ok());
-        let best_cost = incumbent.as_ref().map(|i| i.estimate);
+        let best_cost = recommendation.as_ref().map(|r| r.chosen.posterior);
         let reduction_pct = match (best_cost, baseline_cost) {
-            (Some(b), Some(a)) if a.mean() > 0.0 => Some(100.0 * (1.0 - b.mean() / a.mean())),
+            (Some(b), Some(a)) if a.mean() > 0.0 => Some(100.0 * (1.0 - b.mean / a.mean())),
             _ => None,
         };
         let opt: Vec<&EvaluationRecord> = self
@@ -1556,8 +1574,8 @@ impl Engine {
         let fixed = optimisation_breaths as f64 / self.config.raw().max_breaths as f64;
         let report = self.filter.report();
         Summary {
-            best_setting: incumbent.as_ref().map(|i| i.x.clone()),
-            best_cost: best_cost.map(CostInterval::from),
+            best_setting: recommendation.as_ref().map(|r| r.chosen.setting.clone()),
+            best_cost,
             baseline_setting,
             baseline_cost: baseline_cost.map(CostInterval::from),
             reduction_pct,
@@ -1578,6 +1596,7 @@ impl Engine {
             alarms: self.alarms.len(),
             validation: self.validation.clone(),
             validation_reductions: validation_reductions(&self.validation),
+            recommendation,
         }
     }
 

@@ -175,6 +175,9 @@ pub struct RunOptions {
     pub tick_s: f64,
     /// What the journal's metadata says about the run.
     pub meta: SessionMeta,
+    /// [`run_virtual`]: this breath stream instead of the virtual subject
+    /// drawn from the config's seed (a population member).
+    pub subject: Option<VirtualBreaths>,
 }
 
 impl Default for RunOptions {
@@ -186,6 +189,7 @@ impl Default for RunOptions {
             device: DeviceTarget::Simulated,
             tick_s: 5.0,
             meta: SessionMeta::default(),
+            subject: None,
         }
     }
 }

@@ -37,10 +37,15 @@ pub fn run_virtual(
 ) -> Result<Summary, RunError> {
     let (config, journal, replay) = open_journal(config, options)?;
     let checked = config.check()?;
-    let mut vc = VirtualConfig::new(checked.raw().seed);
-    vc.tau_s = 42.0;
-    let stream =
-        VirtualBreaths::new(vc, checked.space()).map_err(|e| RunError::Subject(e.to_string()))?;
+    let stream = match &options.subject {
+        Some(stream) => stream.clone(),
+        None => {
+            let mut vc = VirtualConfig::new(checked.raw().seed);
+            vc.tau_s = 42.0;
+            VirtualBreaths::new(vc, checked.space())
+                .map_err(|e| RunError::Subject(e.to_string()))?
+        }
+    };
     let device = options.device.open(checked.guard().clone())?;
     let engine = Engine::new(checked)?;
     let mut lp = Loop::new(engine, Some(stream), device, journal, proposer.is_some());

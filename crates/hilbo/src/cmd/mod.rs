@@ -10,5 +10,6 @@ pub mod replay;
 pub mod report;
 pub mod run;
 pub mod simulate;
+pub mod study;
 pub mod suggest;
 pub mod sweep;

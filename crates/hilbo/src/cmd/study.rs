@@ -1,0 +1,581 @@
+//! `hilbo study`: the live protocol on the virtual population, paired
+//! across configurations.
+//!
+//! `hilbo study --subjects tuning|held-out|all [--variant NAME ...]
+//! [--config [LABEL=]FILE ...] [--budgets 8,16,40] [--threads N] [--json]`.
+//!
+//! Every (configuration, subject, budget) is one full session through the
+//! real engine and runner ([`run_virtual`], the code path of `hilbo run` on
+//! the virtual subject at `--speed max`, no dashboard, no journal): the
+//! member's breath stream ([`VirtualBreaths::with_subject`], its own tau and
+//! noise), the session seed of the member (so every configuration meets the
+//! same exploration design and the same breath noise), the configuration's
+//! `budget_min` replaced by the budget, no validation phase. **Budgets are
+//! separate sessions**, not checkpoints of one 40-minute session: a 16-minute
+//! session ends, finishes its last evaluation and recommends exactly as a
+//! 16-minute session in the lab would.
+//!
+//! The result of a session is the share of the achievable reduction its
+//! recommended setting reaches on the member's true landscape,
+//! `(C_0 - c(x_rec)) / (C_0 - c(x_opt))` ([`VirtualSubject::share_of_reduction`]).
+//! The table gives, per configuration and budget, the mean and median share
+//! over the subjects with a 95 % bootstrap interval, and for every
+//! configuration after the first the paired difference to the first
+//! ([`hilbo_sim::study::paired`]).
+//!
+//! The variant `earlier-studies` is the protocol of the earlier studies,
+//! run outside the engine on the same breath streams: the same exploration
+//! design, fixed 2-minute windows, the fixed-tau (42 s) least-squares
+//! estimate of each window, the same GP optimiser (MAP), the incumbent
+//! (lowest posterior mean at an observed point) recommended.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use hilbo_core::estimate::{Estimator, FixedTauLeastSquares, LeastSquaresConfig};
+use hilbo_core::optimizer::{Optimizer, OptimizerParams};
+use hilbo_core::space::Space;
+use hilbo_core::stopping::RuleKind;
+use hilbo_lab::clock::Speed;
+use hilbo_lab::config::ExperimentConfig;
+use hilbo_lab::device::{DeviceCommand, ProfileParams};
+use hilbo_lab::mcmc_proposer::McmcProposer;
+use hilbo_lab::runner::{BackgroundProposer, NoHooks, RunOptions, run_virtual};
+use hilbo_lab::virtual_source::{VirtualBreaths, VirtualConfig};
+use hilbo_sim::population::{Member, Population, Subset};
+use hilbo_sim::study::{DEFAULT_RESAMPLES, Described, describe, paired};
+
+use crate::output::print_json;
+
+/// Arguments of `hilbo study`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Which members: `tuning` (even indices), `held-out` (odd) or `all`.
+    #[arg(long)]
+    subjects: String,
+    /// A built-in configuration: `default`, `fixed-window` (the default with
+    /// the fixed window) or `earlier-studies` (fixed 2-minute windows,
+    /// least squares, outside the engine). Repeatable.
+    #[arg(long)]
+    variant: Vec<String>,
+    /// An experiment config (TOML), as `FILE` or `LABEL=FILE`. Repeatable.
+    /// Its seed and budget are replaced per session, its validation phase
+    /// is dropped.
+    #[arg(long)]
+    config: Vec<String>,
+    /// Optimisation budgets in minutes, each a separate session.
+    #[arg(long, default_value = "8,16,40", value_delimiter = ',')]
+    budgets: Vec<f64>,
+    /// Worker threads.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Only the first N members of the subset.
+    #[arg(long)]
+    limit: Option<usize>,
+    /// Bootstrap resamples.
+    #[arg(long, default_value_t = DEFAULT_RESAMPLES)]
+    resamples: usize,
+    /// Seed of the bootstrap.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Print everything (sessions and statistics) as JSON instead of tables.
+    #[arg(long)]
+    json: bool,
+    /// Also write the JSON report to this file.
+    #[arg(long)]
+    save: Option<PathBuf>,
+}
+
+/// How a configuration is run.
+#[derive(Debug, Clone)]
+enum Protocol {
+    /// Through the engine.
+    Engine(Box<ExperimentConfig>),
+    /// The earlier studies' protocol, outside the engine.
+    EarlierStudies(Box<ExperimentConfig>),
+}
+
+#[derive(Debug, Clone)]
+struct Variant {
+    label: String,
+    protocol: Protocol,
+}
+
+fn builtin(name: &str) -> anyhow::Result<Protocol> {
+    Ok(match name {
+        "default" => Protocol::Engine(Box::default()),
+        "fixed-window" => {
+            let mut c = ExperimentConfig::default();
+            c.stopping.rule = RuleKind::Fixed;
+            Protocol::Engine(Box::new(c))
+        }
+        "earlier-studies" => Protocol::EarlierStudies(Box::default()),
+        other => {
+            bail!("unknown --variant {other:?}: use default, fixed-window or earlier-studies")
+        }
+    })
+}
+
+fn variants(args: &Args) -> anyhow::Result<Vec<Variant>> {
+    let mut out = Vec::new();
+    for name in &args.variant {
+        out.push(Variant {
+            label: name.clone(),
+            protocol: builtin(name)?,
+        });
+    }
+    for spec in &args.config {
+        let (label, path) = match spec.split_once('=') {
+            Some((l, p)) if !l.is_empty() => (l.to_string(), PathBuf::from(p)),
+            _ => {
+                let p = PathBuf::from(spec);
+                let stem = p
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| spec.clone());
+                (stem, p)
+            }
+        };
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("reading {}", path.display()))?;
+        let config =
+            ExperimentConfig::from_toml(&text).with_context(|| format!("in {}", path.display()))?;
+        config
+            .clone()
+            .check()
+            .with_context(|| format!("in {}", path.display()))?;
+        out.push(Variant {
+            label,
+            protocol: Protocol::Engine(Box::new(config)),
+        });
+    }
+    if out.is_empty() {
+        for name in ["default", "fixed-window"] {
+            out.push(Variant {
+                label: name.into(),
+                protocol: builtin(name)?,
+            });
+        }
+    }
+    let mut seen = std::collections::HashSet::new();
+    for v in &out {
+        if !seen.insert(v.label.clone()) {
+            bail!("two configurations are labelled {:?}", v.label);
+        }
+    }
+    Ok(out)
+}
+
+/// One session's result.
+#[derive(Debug, Clone, Serialize)]
+pub struct SessionResult {
+    /// Configuration label.
+    pub config: String,
+    /// Member index.
+    pub subject: usize,
+    /// Optimisation budget (min).
+    pub budget_min: f64,
+    /// The recommended setting.
+    pub recommended: Option<Vec<f64>>,
+    /// Share of the achievable reduction it reaches (0 without a
+    /// recommendation).
+    pub share: f64,
+    /// Whether a coordinate of the recommendation is within 1 % of its
+    /// range from a bound.
+    pub on_bound: bool,
+    /// Optimisation evaluations.
+    pub optimisation_evaluations: usize,
+    /// Breaths of the recommended setting's evaluations (0 if unknown).
+    pub recommended_breaths: usize,
+}
+
+fn on_bound(x: &[f64], space: &Space) -> bool {
+    hilbo_sim::population::min_bound_distance(x, space) < 0.01
+}
+
+fn stream_of(member: &Member) -> VirtualBreaths {
+    let mut vc = VirtualConfig::new(member.breath_seed);
+    vc.tau_s = member.tau_s;
+    vc.noise_cv = member.noise_cv;
+    VirtualBreaths::with_subject(vc, member.subject.clone())
+}
+
+fn session_config(base: &ExperimentConfig, member: &Member, budget: f64) -> ExperimentConfig {
+    let mut c = base.clone();
+    c.seed = member.session_seed;
+    c.budget_min = budget;
+    c.validation = None;
+    c
+}
+
+fn run_engine(
+    label: &str,
+    base: &ExperimentConfig,
+    member: &Member,
+    budget: f64,
+    space: &Space,
+) -> anyhow::Result<SessionResult> {
+    let config = session_config(base, member, budget);
+    let checked = config.clone().check()?;
+    let mut mcmc = checked
+        .raw()
+        .mcmc
+        .then(|| McmcProposer::from_experiment(&checked));
+    let proposer = mcmc.as_mut().map(|p| p as &mut dyn BackgroundProposer);
+    let options = RunOptions {
+        speed: Speed::Max,
+        journal: None,
+        subject: Some(stream_of(member)),
+        ..RunOptions::default()
+    };
+    let summary = run_virtual(config, &options, proposer, &mut NoHooks)
+        .with_context(|| format!("{label}, subject {}, {budget} min", member.index))?;
+    let recommended = summary.best_setting.clone();
+    let share = match &recommended {
+        Some(x) => member.subject.share_of_reduction(x)?,
+        None => 0.0,
+    };
+    Ok(SessionResult {
+        config: label.to_string(),
+        subject: member.index,
+        budget_min: budget,
+        on_bound: recommended.as_deref().is_some_and(|x| on_bound(x, space)),
+        recommended,
+        share,
+        optimisation_evaluations: summary.optimisation_evaluations,
+        recommended_breaths: summary
+            .recommendation
+            .as_ref()
+            .map_or(0, |r| r.chosen.breaths),
+    })
+}
+
+/// The earlier studies' protocol on `member`: the exploration design of
+/// `base`, 2-minute windows, the fixed-tau least-squares estimate, MAP
+/// proposals, the incumbent recommended.
+fn run_earlier_studies(
+    label: &str,
+    base: &ExperimentConfig,
+    member: &Member,
+    budget: f64,
+    space: &Space,
+) -> anyhow::Result<SessionResult> {
+    const WINDOW_S: f64 = 120.0;
+    let config = session_config(base, member, budget);
+    let checked = config.check()?;
+    let energy = *checked.energy();
+    let mut stream = stream_of(member);
+    let params = OptimizerParams {
+        seed: checked.raw().seed as u32,
+        ..OptimizerParams::default()
+    };
+    let mut optimizer = Optimizer::new(space.clone(), params.check()?);
+    let mut ls = FixedTauLeastSquares::new(LeastSquaresConfig::default())?;
+    let mut t = 0.0;
+    let mut measure = |x: &[f64],
+                       t: &mut f64,
+                       stream: &mut VirtualBreaths,
+                       opt: &mut Optimizer|
+     -> anyhow::Result<()> {
+        let command = DeviceCommand::Assist(ProfileParams::from_slice(x)?);
+        stream.set_device(*t, &command);
+        let start = *t;
+        ls.reset();
+        while stream.peek_time() < start + WINDOW_S {
+            let b = stream.next_breath();
+            let power = energy.power(b.vo2_ml_min, b.vco2_ml_min);
+            let _ = ls.update(b.time_s - start, power);
+        }
+        *t = start + WINDOW_S;
+        if let Some(e) = ls.estimate() {
+            opt.tell(x, e.mean(), e.variance().max(1e-9))?;
+        }
+        Ok(())
+    };
+    for x in checked.exploration() {
+        measure(x, &mut t, &mut stream, &mut optimizer)?;
+    }
+    // The break: zero assistance.
+    stream.set_device(t, &DeviceCommand::ZeroAssistance);
+    t += checked.raw().break_min * 60.0;
+    while stream.peek_time() < t {
+        stream.next_breath();
+    }
+    let end = t + budget * 60.0;
+    let mut evaluations = 0;
+    while t + WINDOW_S <= end + 1e-9 {
+        let x = optimizer.ask()?.x;
+        measure(&x, &mut t, &mut stream, &mut optimizer)?;
+        evaluations += 1;
+    }
+    let recommended = optimizer.incumbent().ok().map(|i| i.x);
+    let share = match &recommended {
+        Some(x) => member.subject.share_of_reduction(x)?,
+        None => 0.0,
+    };
+    Ok(SessionResult {
+        config: label.to_string(),
+        subject: member.index,
+        budget_min: budget,
+        on_bound: recommended.as_deref().is_some_and(|x| on_bound(x, space)),
+        recommended,
+        share,
+        optimisation_evaluations: evaluations,
+        recommended_breaths: 0,
+    })
+}
+
+/// Per configuration and budget: the shares described.
+#[derive(Debug, Clone, Serialize)]
+pub struct CellSummary {
+    /// Configuration label.
+    pub config: String,
+    /// Budget (min).
+    pub budget_min: f64,
+    /// Share of the achievable reduction (fractions).
+    pub share: Option<Described>,
+    /// Sessions whose recommendation is on a bound.
+    pub on_bound: usize,
+    /// Mean optimisation evaluations.
+    pub mean_evaluations: f64,
+    /// Paired difference to the first configuration (fractions).
+    pub versus_first: Option<Described>,
+}
+
+/// Everything `--json` prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct StudyReport {
+    /// The subset.
+    pub subjects: String,
+    /// Member indices, in order.
+    pub members: Vec<usize>,
+    /// Configuration labels, the first is the reference.
+    pub configs: Vec<String>,
+    /// Budgets (min).
+    pub budgets: Vec<f64>,
+    /// Per configuration and budget.
+    pub cells: Vec<CellSummary>,
+    /// Every session.
+    pub sessions: Vec<SessionResult>,
+}
+
+fn pct(v: f64) -> String {
+    format!("{:.1}", 100.0 * v)
+}
+
+fn pp(v: f64) -> String {
+    format!("{:+.1}", 100.0 * v)
+}
+
+/// The Markdown tables of a report.
+pub fn markdown(r: &StudyReport) -> String {
+    let mut s = String::new();
+    s.push_str(&format!(
+        "Share of the achievable reduction reached by the recommended setting, {} subjects ({}), mean / median [95 % bootstrap interval of the mean]\n\n",
+        r.members.len(),
+        r.subjects
+    ));
+    s.push_str("| configuration |");
+    for b in &r.budgets {
+        s.push_str(&format!(" {b} min |"));
+    }
+    s.push_str("\n|---|");
+    for _ in &r.budgets {
+        s.push_str("---|");
+    }
+    s.push('\n');
+    let cell = |c: &str, b: f64| r.cells.iter().find(|x| x.config == c && x.budget_min == b);
+    for c in &r.configs {
+        s.push_str(&format!("| {c} |"));
+        for b in &r.budgets {
+            match cell(c, *b).and_then(|x| x.share.map(|d| (d, x))) {
+                Some((d, x)) => s.push_str(&format!(
+                    " {} / {} [{}, {}]; {} on a bound, {:.1} evals |",
+                    pct(d.mean),
+                    pct(d.median),
+                    pct(d.mean_ci.0),
+                    pct(d.mean_ci.1),
+                    x.on_bound,
+                    x.mean_evaluations
+                )),
+                None => s.push_str(" - |"),
+            }
+        }
+        s.push('\n');
+    }
+    if r.configs.len() > 1 {
+        s.push_str(&format!(
+            "\nPaired difference to {} (percentage points), mean [95 % CI] / median [95 % CI], better / worse subjects\n\n",
+            r.configs[0]
+        ));
+        s.push_str("| configuration |");
+        for b in &r.budgets {
+            s.push_str(&format!(" {b} min |"));
+        }
+        s.push_str("\n|---|");
+        for _ in &r.budgets {
+            s.push_str("---|");
+        }
+        s.push('\n');
+        for c in &r.configs[1..] {
+            s.push_str(&format!("| {c} |"));
+            for b in &r.budgets {
+                match cell(c, *b).and_then(|x| x.versus_first) {
+                    Some(d) => s.push_str(&format!(
+                        " {} [{}, {}] / {} [{}, {}], {}/{} |",
+                        pp(d.mean),
+                        pp(d.mean_ci.0),
+                        pp(d.mean_ci.1),
+                        pp(d.median),
+                        pp(d.median_ci.0),
+                        pp(d.median_ci.1),
+                        d.positive,
+                        d.negative
+                    )),
+                    None => s.push_str(" - |"),
+                }
+            }
+            s.push('\n');
+        }
+    }
+    s
+}
+
+/// Run `hilbo study`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let subset: Subset = args.subjects.parse()?;
+    let variants = variants(&args)?;
+    if args.budgets.is_empty()
+        || args
+            .budgets
+            .iter()
+            .any(|b| !(b.is_finite() && *b > 0.0 && *b <= 600.0))
+    {
+        bail!("--budgets must be minutes in (0, 600]");
+    }
+    let space = {
+        let base = match &variants[0].protocol {
+            Protocol::Engine(c) | Protocol::EarlierStudies(c) => c,
+        };
+        base.as_ref().clone().check()?.space().clone()
+    };
+    for v in &variants {
+        let c = match &v.protocol {
+            Protocol::Engine(c) | Protocol::EarlierStudies(c) => c,
+        };
+        if c.as_ref().clone().check()?.space() != &space {
+            bail!(
+                "configuration {} has another parameter space: a study compares configurations on the same population",
+                v.label
+            );
+        }
+    }
+    let population = Population::new(&space)?;
+    let mut members = population.subset(subset);
+    if let Some(n) = args.limit {
+        members.truncate(n);
+    }
+    let mut jobs = Vec::new();
+    for v in &variants {
+        for m in &members {
+            for b in &args.budgets {
+                jobs.push((v, *m, *b));
+            }
+        }
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads.max(1))
+        .build()?;
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let total = jobs.len();
+    let quiet = args.json;
+    let sessions: Vec<SessionResult> = pool.install(|| {
+        jobs.par_iter()
+            .map(|(v, m, b)| {
+                let r = match &v.protocol {
+                    Protocol::Engine(c) => run_engine(&v.label, c, m, *b, &space),
+                    Protocol::EarlierStudies(c) => run_earlier_studies(&v.label, c, m, *b, &space),
+                };
+                let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                if !quiet && (n % 20 == 0 || n == total) {
+                    eprintln!("hilbo study: {n}/{total} sessions");
+                }
+                r
+            })
+            .collect::<anyhow::Result<Vec<_>>>()
+    })?;
+    let report = summarise(&args, subset, &members, &variants, sessions);
+    if let Some(path) = &args.save {
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if args.json {
+        print_json(&report)?;
+    } else {
+        print!("{}", markdown(&report));
+    }
+    Ok(())
+}
+
+fn summarise(
+    args: &Args,
+    subset: Subset,
+    members: &[&Member],
+    variants: &[Variant],
+    sessions: Vec<SessionResult>,
+) -> StudyReport {
+    let shares = |c: &str, b: f64| -> Vec<f64> {
+        members
+            .iter()
+            .filter_map(|m| {
+                sessions
+                    .iter()
+                    .find(|s| s.config == c && s.subject == m.index && s.budget_min == b)
+                    .map(|s| s.share)
+            })
+            .collect()
+    };
+    let mut cells = Vec::new();
+    for v in variants {
+        for b in &args.budgets {
+            let y = shares(&v.label, *b);
+            let these: Vec<&SessionResult> = sessions
+                .iter()
+                .filter(|s| s.config == v.label && s.budget_min == *b)
+                .collect();
+            let versus_first = (v.label != variants[0].label)
+                .then(|| {
+                    paired(
+                        &y,
+                        &shares(&variants[0].label, *b),
+                        args.resamples,
+                        args.seed,
+                    )
+                })
+                .flatten();
+            cells.push(CellSummary {
+                config: v.label.clone(),
+                budget_min: *b,
+                share: describe(&y, args.resamples, args.seed),
+                on_bound: these.iter().filter(|s| s.on_bound).count(),
+                mean_evaluations: these
+                    .iter()
+                    .map(|s| s.optimisation_evaluations as f64)
+                    .sum::<f64>()
+                    / these.len().max(1) as f64,
+                versus_first,
+            });
+        }
+    }
+    StudyReport {
+        subjects: subset.to_string(),
+        members: members.iter().map(|m| m.index).collect(),
+        configs: variants.iter().map(|v| v.label.clone()).collect(),
+        budgets: args.budgets.clone(),
+        cells,
+        sessions,
+    }
+}

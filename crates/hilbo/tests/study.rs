@@ -1,0 +1,91 @@
+//! `hilbo study` on the real binary: sessions through the engine on the
+//! virtual population, paired across configurations.
+
+mod common;
+
+use common::{hilbo, json, s, small_experiment, stderr, write};
+
+fn study(extra: &[&str]) -> serde_json::Value {
+    let mut args = vec!["study", "--limit", "2", "--budgets", "1,2", "--resamples", "200", "--json"];
+    args.extend_from_slice(extra);
+    let out = hilbo(&args);
+    assert!(out.status.success(), "stderr: {}", stderr(&out));
+    json(&out)
+}
+
+/// Two labels of the same experiment meet the same subjects with the same
+/// seeds: every session is identical, so every paired difference is 0;
+/// a different rule gives other sessions. The split is by parity.
+#[test]
+fn identical_configs_pair_to_zero_and_subsets_follow_parity() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = write(dir.path(), "a.toml", &small_experiment(1, 1.0, ""));
+    let b = write(
+        dir.path(),
+        "b.toml",
+        &small_experiment(1, 1.0, "[stopping]\nrule = \"fixed\""),
+    );
+    let a_arg = format!("same={}", s(&a));
+    let r = study(&[
+        "--subjects",
+        "held-out",
+        "--config",
+        s(&a),
+        "--config",
+        &a_arg,
+        "--config",
+        s(&b),
+    ]);
+    assert_eq!(r["members"], serde_json::json!([1, 3]));
+    assert_eq!(r["configs"], serde_json::json!(["a", "same", "b"]));
+    let sessions = r["sessions"].as_array().unwrap();
+    assert_eq!(sessions.len(), 3 * 2 * 2);
+    for sess in sessions {
+        let share = sess["share"].as_f64().unwrap();
+        assert!(share <= 1.0 + 1e-9, "{sess}");
+        let twin = sessions
+            .iter()
+            .find(|t| {
+                t["config"] == "same"
+                    && t["subject"] == sess["subject"]
+                    && t["budget_min"] == sess["budget_min"]
+            })
+            .unwrap();
+        if sess["config"] == "a" {
+            assert_eq!(sess["recommended"], twin["recommended"]);
+            assert_eq!(sess["share"], twin["share"]);
+        }
+    }
+    for cell in r["cells"].as_array().unwrap() {
+        if cell["config"] == "same" {
+            let d = &cell["versus_first"];
+            assert_eq!(d["mean"].as_f64().unwrap(), 0.0, "{cell}");
+            assert_eq!(d["positive"].as_u64().unwrap(), 0);
+            assert_eq!(d["negative"].as_u64().unwrap(), 0);
+        }
+    }
+    let differs = sessions.iter().any(|sess| {
+        sess["config"] == "b"
+            && sessions.iter().any(|t| {
+                t["config"] == "a"
+                    && t["subject"] == sess["subject"]
+                    && t["budget_min"] == sess["budget_min"]
+                    && t["optimisation_evaluations"] != sess["optimisation_evaluations"]
+            })
+    });
+    assert!(differs, "the fixed window should change the sessions");
+    let r = study(&["--subjects", "tuning", "--config", s(&a)]);
+    assert_eq!(r["members"], serde_json::json!([0, 2]));
+}
+
+#[test]
+fn bad_arguments_are_refused() {
+    let out = hilbo(&["study", "--subjects", "half"]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("tuning, held-out or all"), "{}", stderr(&out));
+    let out = hilbo(&["study", "--subjects", "all", "--variant", "nope"]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("unknown --variant"), "{}", stderr(&out));
+    let out = hilbo(&["study", "--subjects", "all", "--budgets", "-1"]);
+    assert!(!out.status.success());
+}
