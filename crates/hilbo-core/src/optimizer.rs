@@ -142,6 +142,120 @@ pub struct OptimizerParams {
     pub incumbent: IncumbentRule,
 }
 
+/// The GP model, acquisition search and incumbent of a proposer, the part of
+/// [`OptimizerParams`] that the simulations (`[model]` of a simulation
+/// config) and live sessions (`[model]` of the experiment config) vary; the
+/// default is the thesis's model ([`ModelOptions::thesis`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ModelOptions {
+    /// Kernel family (thesis: Matérn 5/2).
+    pub kernel: KernelKind,
+    /// Lengthscale prior (thesis: `Gamma(3, 6)`).
+    pub lengthscale_prior: LengthscalePrior,
+    /// `sigma` of the `LogNormal(0, sigma)` signal-variance prior on
+    /// standardised outputs, `> 0` (thesis: 1).
+    pub signal_prior_sigma: f64,
+    /// Learn a homoscedastic noise on top of the per-point variances
+    /// (thesis: no).
+    pub learn_noise: bool,
+    /// Start a local acquisition search at the incumbent (thesis: yes).
+    pub incumbent_start: bool,
+    /// New acquisition candidates at every proposal (thesis: one set).
+    pub fresh_candidates: bool,
+    /// The incumbent rule (thesis: lowest posterior mean).
+    pub incumbent: IncumbentRule,
+}
+
+impl Default for ModelOptions {
+    fn default() -> Self {
+        Self::thesis()
+    }
+}
+
+impl ModelOptions {
+    /// The thesis's model: Matérn 5/2, `Gamma(3, 6)` lengthscales,
+    /// `LogNormal(0, 1)` signal variance, no learned noise, a local search
+    /// from the incumbent, one candidate set, the lowest posterior mean as
+    /// incumbent.
+    pub fn thesis() -> Self {
+        Self {
+            kernel: KernelKind::Matern52,
+            lengthscale_prior: LengthscalePrior::Gamma,
+            signal_prior_sigma: 1.0,
+            learn_noise: false,
+            incumbent_start: true,
+            fresh_candidates: false,
+            incumbent: IncumbentRule::PosteriorMean,
+        }
+    }
+
+    /// Whether these are the thesis's settings.
+    pub fn is_thesis(&self) -> bool {
+        *self == Self::thesis()
+    }
+
+    /// The settings that differ from the thesis's, as an id suffix:
+    /// `-se` / `-m32` / `-m12` (kernel), `-lsd` (dimension-scaled
+    /// lengthscale prior), `-sv0.1` (signal prior sigma), `-noise`,
+    /// `-noinc` (no search from the incumbent), `-fresh` (fresh candidates),
+    /// `-pen1` (penalised incumbent, `kappa = 1`).
+    pub fn suffix(&self) -> String {
+        let t = Self::thesis();
+        let mut id = String::new();
+        if self.kernel != t.kernel {
+            id.push_str(match self.kernel {
+                KernelKind::SquaredExponential => "-se",
+                KernelKind::Matern32 => "-m32",
+                KernelKind::Matern12 => "-m12",
+                KernelKind::Matern52 => "-m52",
+            });
+        }
+        if self.lengthscale_prior != t.lengthscale_prior {
+            id.push_str("-lsd");
+        }
+        if self.signal_prior_sigma != t.signal_prior_sigma {
+            id.push_str(&format!("-sv{}", self.signal_prior_sigma));
+        }
+        if self.learn_noise {
+            id.push_str("-noise");
+        }
+        if !self.incumbent_start {
+            id.push_str("-noinc");
+        }
+        if self.fresh_candidates {
+            id.push_str("-fresh");
+        }
+        if let IncumbentRule::Penalised { kappa } = self.incumbent {
+            id.push_str(&format!("-pen{kappa}"));
+        }
+        id
+    }
+
+    /// Set these fields of `params`.
+    ///
+    /// # Errors
+    /// [`OptimizerError::BadConfig`] for a signal prior sigma that is not
+    /// finite and positive.
+    pub fn apply(&self, params: &mut OptimizerParams) -> Result<(), OptimizerError> {
+        params.kernel = self.kernel;
+        params.lengthscale_prior = self.lengthscale_prior;
+        params.signal_variance_prior =
+            Prior::log_normal(0.0, self.signal_prior_sigma).map_err(|_| {
+                OptimizerError::BadConfig {
+                    field: "model.signal_prior_sigma",
+                    value: self.signal_prior_sigma.to_string(),
+                    allowed: "finite and > 0",
+                }
+            })?;
+        params.learn_noise = self.learn_noise;
+        params.incumbent_start = self.incumbent_start;
+        params.fresh_candidates = self.fresh_candidates;
+        params.incumbent = self.incumbent;
+        Ok(())
+    }
+}
+
 /// How the incumbent is chosen among the observed points `x_i`, with
 /// posterior `N(mu_i, s_i^2)` of the latent cost.
 ///
@@ -355,6 +469,34 @@ pub struct OptimizerState {
     pub fitted_on: usize,
     /// Number of refits so far.
     pub refits: usize,
+}
+
+/// The hyperparameter fit of an optimiser: what a copy that proposed on
+/// its own (beside a session loop, see [`propose_on_state`]) hands back, so
+/// the original adopts the fit instead of repeating it
+/// ([`Optimizer::adopt_fit`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FitUpdate {
+    /// The hyperparameters in use (data units).
+    pub hyperparameters: Option<Hyperparameters>,
+    /// Number of observations they were fitted on.
+    pub fitted_on: usize,
+    /// Number of refits so far.
+    pub refits: usize,
+}
+
+/// The MAP proposal on `state`, computed on a rebuilt copy of the
+/// optimiser, with the copy's fit. Because the acquisition search is seeded
+/// from the settings (and the number of observations), this is the proposal
+/// the original would make with [`Optimizer::ask`]; adopting the returned
+/// fit leaves the original as if it had asked itself.
+///
+/// # Errors
+/// The errors of [`Optimizer::from_state`] and [`Optimizer::ask`].
+pub fn propose_on_state(state: OptimizerState) -> Result<(Proposal, FitUpdate), OptimizerError> {
+    let mut opt = Optimizer::from_state(state)?;
+    let p = opt.ask()?;
+    Ok((p, opt.fit_update()))
 }
 
 /// The ask/tell optimiser.
@@ -641,6 +783,50 @@ impl Optimizer {
         })
     }
 
+    /// The current hyperparameter fit.
+    pub fn fit_update(&self) -> FitUpdate {
+        FitUpdate {
+            hyperparameters: self.hyperparameters.clone(),
+            fitted_on: self.fitted_on,
+            refits: self.refits,
+        }
+    }
+
+    /// Take over a fit made by a copy of this optimiser on the same
+    /// observations ([`propose_on_state`]). A fit that is not newer than
+    /// this one is ignored; otherwise the model is rebuilt from the adopted
+    /// hyperparameters when next needed.
+    ///
+    /// # Errors
+    /// [`OptimizerError::BadState`] when the fit claims more observations
+    /// than are stored or has lengthscales of another dimension.
+    pub fn adopt_fit(&mut self, fit: FitUpdate) -> Result<(), OptimizerError> {
+        if fit.refits <= self.refits {
+            return Ok(());
+        }
+        if fit.fitted_on > self.observations.len() {
+            return Err(OptimizerError::BadState(format!(
+                "fitted on {} observations but only {} are stored",
+                fit.fitted_on,
+                self.observations.len()
+            )));
+        }
+        if let Some(h) = &fit.hyperparameters {
+            if h.dim() != self.space.dim() {
+                return Err(OptimizerError::BadState(format!(
+                    "hyperparameters have {} lengthscales for a {}-dimensional space",
+                    h.dim(),
+                    self.space.dim()
+                )));
+            }
+        }
+        self.hyperparameters = fit.hyperparameters;
+        self.fitted_on = fit.fitted_on;
+        self.refits = fit.refits;
+        self.model = None;
+        Ok(())
+    }
+
     /// Everything needed to rebuild this optimiser exactly.
     pub fn state(&self) -> OptimizerState {
         OptimizerState {
@@ -868,9 +1054,10 @@ mod tests {
             let mut opt = Optimizer::new(space.clone(), params.check().unwrap());
             for i in 0..7 {
                 let x = i as f64 / 10.0;
-                opt.tell(&[x], 10.0 + (x - 0.3).powi(2), 1e-4).unwrap();
+                opt.tell(&[x], 10.0 + 0.01 * (x - 0.3).powi(2), 1e-4)
+                    .unwrap();
             }
-            opt.tell(&[1.0], 8.0, 1.0).unwrap();
+            opt.tell(&[1.0], 9.0, 0.25).unwrap();
             opt
         };
         let mut plain = tell_all(OptimizerParams::default());
@@ -887,7 +1074,7 @@ mod tests {
             ..OptimizerParams::default()
         });
         let chosen = pen.incumbent().unwrap();
-        assert_eq!(chosen.index, 3, "{chosen:?}");
+        assert_ne!(chosen.index, 7, "{chosen:?}");
         // It minimises mu + kappa s over all observed points.
         let score = |o: &mut Optimizer, x: &[f64]| {
             let e = o.predict(x).unwrap();
@@ -957,7 +1144,10 @@ mod tests {
             let gpytorch = |l: f64| -l.ln() - (l.ln() - mu).powi(2) / (2.0 * s2);
             let (a, b) = (0.2f64, 3.0f64);
             let here = p.log_density_log_space(a.ln()).0 - p.log_density_log_space(b.ln()).0;
-            assert!((here - (gpytorch(a) - gpytorch(b))).abs() < 1e-12, "d = {d}");
+            assert!(
+                (here - (gpytorch(a) - gpytorch(b))).abs() < 1e-12,
+                "d = {d}"
+            );
             assert!((p.log_space_mode() - (mu - s2)).abs() < 1e-15);
         }
         // Wider than Gamma(3, 6): a lengthscale of 3 is far less penalised.

@@ -35,7 +35,10 @@ fn drive_until(
     stream: &mut VirtualBreaths,
     mut until: impl FnMut(&Engine) -> bool,
 ) -> Event {
-    engine.handle(&Event::Start { time_s: 0.0 });
+    engine.handle(&Event::Start {
+        time_s: 0.0,
+        map_beside: false,
+    });
     loop {
         let ev = breath_event(stream);
         if until(engine) {

@@ -42,6 +42,7 @@ use serde::{Deserialize, Serialize};
 
 use hilbo_core::design::sobol;
 use hilbo_core::estimate::{EnergyEquation, EnergyPreset, MetabolicUkfConfig};
+use hilbo_core::optimizer::{ModelOptions, OptimizerParams};
 use hilbo_core::space::{Parameter, Space};
 use hilbo_core::stopping::{
     CheckedRuleConfig, FixedConfig, GittinsConfig, OffsetConfig, RuleConfig, RuleKind,
@@ -282,6 +283,39 @@ impl Default for RecommendationSpec {
     }
 }
 
+/// The optimiser's settings for a session: the thesis's proposer settings
+/// with the session's seed and the config's `[model]`.
+///
+/// # Errors
+/// A `[model]` field out of range, named `model.<field>`.
+pub fn optimizer_params(config: &ExperimentConfig) -> Result<OptimizerParams, ConfigError> {
+    let mut params = OptimizerParams {
+        seed: fold_seed(config.seed),
+        ..OptimizerParams::default()
+    };
+    config.model.apply(&mut params).map_err(|e| match e {
+        hilbo_core::optimizer::OptimizerError::BadConfig {
+            field,
+            value,
+            allowed,
+        } => bad(format!("model.{field}"), value, allowed),
+        other => bad("model", "", other.to_string()),
+    })?;
+    params
+        .clone()
+        .check()
+        .map_err(|e| bad("model", "", e.to_string()))?;
+    Ok(params)
+}
+
+/// The optimiser's 32-bit seed from the session's 64-bit one. The low half
+/// alone, as sessions have always used (`seed as u32`), so every earlier
+/// session and study keeps its decisions; seeds that differ only in the high
+/// half are mixed in by xor, so they no longer share an optimiser seed.
+pub fn fold_seed(seed: u64) -> u32 {
+    (seed as u32) ^ ((seed >> 32) as u32)
+}
+
 /// The experiment, as written in TOML (every field optional).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -342,6 +376,9 @@ pub struct ExperimentConfig {
     pub validation: Option<ValidationSpec>,
     /// How the final recommendation is chosen.
     pub recommendation: RecommendationSpec,
+    /// The GP model, acquisition search and incumbent (`[model]`; default:
+    /// the thesis's).
+    pub model: ModelOptions,
 }
 
 impl Default for ExperimentConfig {
@@ -369,6 +406,7 @@ impl Default for ExperimentConfig {
             baseline: None,
             validation: None,
             recommendation: RecommendationSpec::default(),
+            model: ModelOptions::default(),
         }
     }
 }
@@ -470,7 +508,7 @@ impl ExperimentConfig {
                 if !(1..=64).contains(n) {
                     return Err(bad("exploration", n, "a count in 1..=64 or a list"));
                 }
-                feasible_design(&guard, *n, self.seed as u32)
+                feasible_design(&guard, *n, fold_seed(self.seed))
                     .map_err(|e| bad("exploration", n, e.to_string()))?
             }
             ExplorationSpec::List(list) => {
@@ -591,6 +629,13 @@ impl ExperimentConfig {
             0.0,
             10.0,
         )?;
+        in_range(
+            "model.signal_prior_sigma",
+            self.model.signal_prior_sigma,
+            0.05,
+            10.0,
+        )?;
+        optimizer_params(&self)?;
         let mut energy = EnergyEquation::preset(self.energy_equation);
         if let Some(kg) = self.body_mass_kg {
             in_range("body_mass_kg", kg, 20.0, 250.0)?;
@@ -745,6 +790,43 @@ impl CheckedExperiment {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_model_section_reaches_the_optimiser_and_is_checked() {
+        let c = ExperimentConfig::from_toml(
+            "seed = 7\n[model]\nkernel = \"se\"\nlengthscale_prior = \"dimension_scaled\"\nfresh_candidates = true\n",
+        )
+        .unwrap();
+        let p = optimizer_params(&c).unwrap();
+        assert_eq!(p.kernel, hilbo_core::kernel::KernelKind::SquaredExponential);
+        assert!(p.fresh_candidates && p.incumbent_start);
+        assert_eq!(p.seed, 7);
+        // The default is the thesis's model, with the seed as before.
+        let d = optimizer_params(&ExperimentConfig::default()).unwrap();
+        assert_eq!(
+            d,
+            OptimizerParams {
+                seed: 1,
+                ..OptimizerParams::default()
+            }
+        );
+        assert_eq!(fold_seed(12_345), 12_345);
+        assert_ne!(fold_seed(1 << 32), fold_seed(0));
+        for (text, field) in [
+            (
+                "[model]\nsignal_prior_sigma = 0.0\n",
+                "model.signal_prior_sigma",
+            ),
+            ("[model]\nkernal = \"se\"\n", "kernal"),
+            ("[model]\nkernel = \"rbf\"\n", "rbf"),
+        ] {
+            let msg = match ExperimentConfig::from_toml(text) {
+                Ok(c) => c.check().err().map(|e| e.to_string()).unwrap_or_default(),
+                Err(e) => e.to_string(),
+            };
+            assert!(msg.contains(field), "{text}: {msg}");
+        }
+    }
 
     #[test]
     fn default_is_valid_and_thesis_like() {
@@ -946,7 +1028,10 @@ mod tests {
         // The device's limits tightened after the plan was checked.
         let tighter = SafetyGuard::new(default_space(), 150.0).unwrap();
         let mut engine = Engine::new(c.with_guard(tighter)).unwrap();
-        let mut out = engine.handle(&Event::Start { time_s: 0.0 });
+        let mut out = engine.handle(&Event::Start {
+            time_s: 0.0,
+            map_beside: false,
+        });
         for i in 1..=3 {
             out.extend(engine.handle(&Event::Breath {
                 time_s: 2.5 * f64::from(i),

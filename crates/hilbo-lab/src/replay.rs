@@ -335,6 +335,7 @@ fn what_if_rule(
             .unwrap_or(config.stopping.adaptive_window),
     };
     let mut engine = Engine::new(c.check()?)?;
+    engine.force_inline_proposals();
     for ev in events {
         engine.handle(ev);
         if matches!(engine.phase(), Phase::Break | Phase::Optimisation) {

@@ -92,9 +92,7 @@ use hilbo_core::Estimate;
 use hilbo_core::design::sobol;
 use hilbo_core::estimate::{Estimator, EstimatorError, ScalarKalman, ScalarKalmanConfig};
 use hilbo_core::mcmc::{McmcConfig, McmcError, compute_fully_bayesian};
-use hilbo_core::kernel::KernelKind;
-use hilbo_core::optimizer::{IncumbentRule, Optimizer, OptimizerError, OptimizerParams};
-use hilbo_core::prior::{LengthscalePrior, Prior};
+use hilbo_core::optimizer::{Optimizer, OptimizerError, OptimizerParams};
 use hilbo_core::stopping::{
     CheckedRuleConfig, ExplorationTraces, FixedConfig, GittinsCache, GittinsConfig, GittinsRule,
     OffsetConfig, RuleConfig, RuleKind, StoppingError,
@@ -293,113 +291,7 @@ pub struct SimulationParams {
     pub model: ModelOptions,
 }
 
-/// The model and search settings of the proposer that a simulation can vary
-/// (forwarded to [`OptimizerParams`]); the default is the thesis's model
-/// ([`ModelOptions::thesis`]).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ModelOptions {
-    /// Kernel family (thesis: Matérn 5/2).
-    pub kernel: KernelKind,
-    /// Lengthscale prior (thesis: `Gamma(3, 6)`).
-    pub lengthscale_prior: LengthscalePrior,
-    /// `sigma` of the `LogNormal(0, sigma)` signal-variance prior on
-    /// standardised outputs, `> 0` (thesis: 1).
-    pub signal_prior_sigma: f64,
-    /// Learn a homoscedastic noise on top of the per-point variances
-    /// (thesis: no).
-    pub learn_noise: bool,
-    /// Start a local acquisition search at the incumbent (thesis: yes).
-    pub incumbent_start: bool,
-    /// New acquisition candidates at every proposal (thesis: one set).
-    pub fresh_candidates: bool,
-    /// The incumbent rule (thesis: lowest posterior mean).
-    pub incumbent: IncumbentRule,
-}
-
-impl Default for ModelOptions {
-    fn default() -> Self {
-        Self::thesis()
-    }
-}
-
-impl ModelOptions {
-    /// The thesis's model: Matérn 5/2, `Gamma(3, 6)` lengthscales,
-    /// `LogNormal(0, 1)` signal variance, no learned noise, a local search
-    /// from the incumbent, one candidate set, the lowest posterior mean as
-    /// incumbent.
-    pub fn thesis() -> Self {
-        Self {
-            kernel: KernelKind::Matern52,
-            lengthscale_prior: LengthscalePrior::Gamma,
-            signal_prior_sigma: 1.0,
-            learn_noise: false,
-            incumbent_start: true,
-            fresh_candidates: false,
-            incumbent: IncumbentRule::PosteriorMean,
-        }
-    }
-
-    /// Whether these are the thesis's settings.
-    pub fn is_thesis(&self) -> bool {
-        *self == Self::thesis()
-    }
-
-    /// The settings that differ from the thesis's, as an id suffix:
-    /// `-se` / `-m32` / `-m12` (kernel), `-lsd` (dimension-scaled
-    /// lengthscale prior), `-sv0.1` (signal prior sigma), `-noise`,
-    /// `-noinc` (no search from the incumbent), `-fresh` (fresh candidates),
-    /// `-pen1` (penalised incumbent, `kappa = 1`).
-    pub fn suffix(&self) -> String {
-        let t = Self::thesis();
-        let mut id = String::new();
-        if self.kernel != t.kernel {
-            id.push_str(match self.kernel {
-                KernelKind::SquaredExponential => "-se",
-                KernelKind::Matern32 => "-m32",
-                KernelKind::Matern12 => "-m12",
-                KernelKind::Matern52 => "-m52",
-            });
-        }
-        if self.lengthscale_prior != t.lengthscale_prior {
-            id.push_str("-lsd");
-        }
-        if self.signal_prior_sigma != t.signal_prior_sigma {
-            id.push_str(&format!("-sv{}", self.signal_prior_sigma));
-        }
-        if self.learn_noise {
-            id.push_str("-noise");
-        }
-        if !self.incumbent_start {
-            id.push_str("-noinc");
-        }
-        if self.fresh_candidates {
-            id.push_str("-fresh");
-        }
-        if let IncumbentRule::Penalised { kappa } = self.incumbent {
-            id.push_str(&format!("-pen{kappa}"));
-        }
-        id
-    }
-
-    fn apply(&self, params: &mut OptimizerParams) -> Result<(), SimulationError> {
-        params.kernel = self.kernel;
-        params.lengthscale_prior = self.lengthscale_prior;
-        params.signal_variance_prior =
-            Prior::log_normal(0.0, self.signal_prior_sigma).map_err(|_| {
-                SimulationError::BadConfig {
-                    field: "model.signal_prior_sigma",
-                    value: self.signal_prior_sigma.to_string(),
-                    allowed: "finite and > 0",
-                }
-            })?;
-        params.learn_noise = self.learn_noise;
-        params.incumbent_start = self.incumbent_start;
-        params.fresh_candidates = self.fresh_candidates;
-        params.incumbent = self.incumbent;
-        Ok(())
-    }
-}
+pub use hilbo_core::optimizer::ModelOptions;
 
 fn is_false(b: &bool) -> bool {
     !*b
@@ -576,7 +468,22 @@ impl SimulationParams {
             restarts: self.restarts,
             ..OptimizerParams::default()
         };
-        self.model.apply(&mut optimizer)?;
+        self.model.apply(&mut optimizer).map_err(|e| match e {
+            OptimizerError::BadConfig {
+                field,
+                value,
+                allowed,
+            } => SimulationError::BadConfig {
+                field,
+                value,
+                allowed,
+            },
+            other => SimulationError::BadConfig {
+                field: "model",
+                value: other.to_string(),
+                allowed: "a valid model",
+            },
+        })?;
         // Reject bad optimiser settings now rather than in the first trial.
         optimizer.clone().check()?;
         Ok(SimulationConfig {
@@ -867,13 +774,16 @@ pub fn run_trial(
     })
 }
 
+/// Per exploration point, a trace of `N` values.
+type Traces = Vec<Vec<f64>>;
+
 /// The filter's trace `(mu_t, sigma_t^2)`, `t = 1..N`, at every exploration
 /// point, from the first `E N` noise draws.
 fn exploration_traces(
     config: &SimulationConfig,
     inputs: &TrialInputs,
     kf: &mut ScalarKalman,
-) -> Result<(Vec<Vec<f64>>, Vec<Vec<f64>>), SimulationError> {
+) -> Result<(Traces, Traces), SimulationError> {
     let p = &config.params;
     let f = p.function;
     let n = p.max_measurements;
@@ -885,11 +795,15 @@ fn exploration_traces(
         kf.reset();
         let (mut m, mut v) = (Vec::with_capacity(n), Vec::with_capacity(n));
         for step in 0..n {
-            let e = inputs.noise.get(i * n + step).copied().ok_or(SimulationError::BadConfig {
-                field: "noise draws",
-                value: inputs.noise.len().to_string(),
-                allowed: "one per measurement of the budget",
-            })?;
+            let e = inputs
+                .noise
+                .get(i * n + step)
+                .copied()
+                .ok_or(SimulationError::BadConfig {
+                    field: "noise draws",
+                    value: inputs.noise.len().to_string(),
+                    allowed: "one per measurement of the budget",
+                })?;
             let est = kf.update(step as f64, fx + sd * e)?;
             m.push(est.mean());
             v.push(est.variance());
@@ -1179,6 +1093,9 @@ pub fn trial_csv(result: &TrialResult) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use hilbo_core::kernel::KernelKind;
+    use hilbo_core::optimizer::IncumbentRule;
+    use hilbo_core::prior::LengthscalePrior;
 
     fn small(rule: RuleKind, threshold: Threshold) -> SimulationConfig {
         SimulationParams {
@@ -1350,7 +1267,8 @@ mod tests {
                     } else {
                         f += 1;
                     }
-                    t.gittins_index.as_ref().unwrap()[s][f] <= t.index_threshold.as_ref().unwrap()[i]
+                    t.gittins_index.as_ref().unwrap()[s][f]
+                        <= t.index_threshold.as_ref().unwrap()[i]
                 }
             };
             if (crossed && step >= t.min_measurements) || step >= t.max_measurements {
@@ -1379,8 +1297,8 @@ mod tests {
             let mut built = c.rule.build(&cache).unwrap();
             let mut lengths = Vec::new();
             for _ in 0..200 {
-                let inc = Estimate::new(rng.random_range(-1.0..1.0), rng.random_range(0.0..1.0))
-                    .unwrap();
+                let inc =
+                    Estimate::new(rng.random_range(-1.0..1.0), rng.random_range(0.0..1.0)).unwrap();
                 let drift = rng.random_range(-0.1..0.1);
                 let trace: Vec<Estimate> = (1..=45)
                     .map(|k| {
@@ -1401,7 +1319,10 @@ mod tests {
             }
             // The traces exercise early stops for the threshold rules.
             let early = lengths.iter().filter(|&&l| l < 45).count();
-            assert_eq!(early > 0, rule != RuleKind::Fixed && t != Threshold::Value(0.0));
+            assert_eq!(
+                early > 0,
+                rule != RuleKind::Fixed && t != Threshold::Value(0.0)
+            );
         }
     }
 
@@ -1429,7 +1350,10 @@ mod tests {
             let fx = f.value_unchecked(&e.x);
             let mut last = None;
             for step in 1..=e.length {
-                last = Some(kf.update(step as f64, fx + d.noise_std * d.noise[k]).unwrap());
+                last = Some(
+                    kf.update(step as f64, fx + d.noise_std * d.noise[k])
+                        .unwrap(),
+                );
                 k += 1;
             }
             let last = last.unwrap();
@@ -1439,7 +1363,10 @@ mod tests {
         assert_eq!(k, c.budget());
         // The draws are standard normal-ish and shared across rules.
         let other = small(RuleKind::Gittins, Threshold::Value(0.5));
-        assert_eq!(trial_inputs(&other, seed).unwrap(), trial_inputs(&c, seed).unwrap());
+        assert_eq!(
+            trial_inputs(&other, seed).unwrap(),
+            trial_inputs(&c, seed).unwrap()
+        );
         let mean = d.noise.iter().sum::<f64>() / d.noise.len() as f64;
         assert!(mean.abs() < 0.5, "{mean}");
     }
@@ -1466,7 +1393,10 @@ mod tests {
         assert_eq!(p.id(), "branin-fixed-0-exact-se-lsd-sv0.1-pen1");
         let c = p.check().unwrap();
         assert_eq!(c.optimizer.kernel, KernelKind::SquaredExponential);
-        assert_eq!(c.optimizer.incumbent, IncumbentRule::Penalised { kappa: 1.0 });
+        assert_eq!(
+            c.optimizer.incumbent,
+            IncumbentRule::Penalised { kappa: 1.0 }
+        );
         let bad = SimulationParams {
             model: ModelOptions {
                 signal_prior_sigma: 0.0,

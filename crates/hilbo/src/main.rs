@@ -50,8 +50,25 @@ enum Command {
     Report(cmd::report::Args),
 }
 
+/// Die quietly, as other command-line tools do, when the reader of standard
+/// output goes away (`hilbo export j.sqlite | head`): Rust ignores SIGPIPE,
+/// which turns every later `println!` into a panic with a backtrace.
+fn default_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: called in `main` before any thread exists; restoring a
+    // signal's default disposition has no other effect on the process.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // A live session keeps running (and zeroes the device at its end)
+    // whatever happens to its standard output.
+    if !matches!(cli.command, Command::Run(_)) {
+        default_sigpipe();
+    }
     let result = match cli.command {
         Command::Run(a) => cmd::run::run(a),
         Command::Export(a) => cmd::export::run(a),

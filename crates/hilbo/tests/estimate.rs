@@ -268,7 +268,7 @@ fn an_unparsable_row_is_a_counted_rejection_in_estimate_and_in_run() {
     );
     let summary = json(&o);
     assert_eq!(summary["malformed"], 1);
-    let j = Journal::open_read_only(&dir.path().join("j.sqlite")).unwrap();
+    let j = Journal::open_read_only(dir.path().join("j.sqlite")).unwrap();
     let malformed: Vec<serde_json::Value> = j
         .events::<serde_json::Value>()
         .unwrap()
@@ -389,7 +389,7 @@ fn tune_on_a_200k_row_file_is_bounded() {
     let took = start.elapsed();
     let v = json(&o);
     let m = v["tuned"]["measurements"].as_u64().unwrap();
-    assert!(m <= 10_000 && m >= 9_000, "{m} measurements");
+    assert!((9_000..=10_000).contains(&m), "{m} measurements");
     assert!(stderr(&o).contains("tuned on"), "{}", stderr(&o));
     assert!(took < std::time::Duration::from_secs(120), "{took:?}");
     eprintln!("estimate --tune on {rows} rows: {took:?}, {m} measurements");

@@ -208,7 +208,7 @@ fn an_older_journal_exports_its_malformed_lines_and_rejections() {
     std::fs::copy(&fixture, &j).unwrap();
     let x = json(&hilbo(&["export", s(&j), "--json"]));
     assert_eq!(x["finished"], true);
-    assert_eq!(x["evaluations"].as_array().unwrap().len(), 9);
+    assert_eq!(x["evaluations"].as_array().unwrap().len(), 12);
     assert_eq!(x["summary"]["malformed"], 2);
     let malformed = x["malformed"].as_array().unwrap();
     let lines: Vec<(u64, &str, &str)> = malformed

@@ -121,11 +121,31 @@ fn progress_lines_and_bad_config() {
             ],
             "loopback",
         ),
-        (vec!["run", "--journal", "x.sqlite"], "exists already"),
     ] {
         let out = hilbo(dir.path(), &args);
         assert!(!out.status.success());
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(needle), "{args:?}: {err}");
     }
+    // A complete journal is never overwritten (an empty file, as a run
+    // killed while creating it could leave before journals were created
+    // atomically, is replaced: see run_early_kill.rs).
+    std::fs::remove_file(dir.path().join("x.sqlite")).unwrap();
+    let meta = hilbo_lab::journal::SessionMeta {
+        program: "test".into(),
+        source: "virtual".into(),
+        device: "sim".into(),
+        seed: None,
+        note: None,
+    };
+    hilbo_lab::journal::Journal::create(
+        dir.path().join("x.sqlite"),
+        &hilbo_lab::config::ExperimentConfig::default(),
+        &meta,
+    )
+    .unwrap();
+    let out = hilbo(dir.path(), &["run", "--journal", "x.sqlite"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("exists already"), "{err}");
 }

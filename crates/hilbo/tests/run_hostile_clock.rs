@@ -115,6 +115,7 @@ fn dashboard(run: &mut Running) -> (String, Option<String>) {
     let token = rest
         .split_once("token=")
         .map(|(_, t)| t.split('&').next().unwrap_or_default().to_string());
+    let token = token.or_else(|| common::page_token(host));
     (host.to_string(), token)
 }
 

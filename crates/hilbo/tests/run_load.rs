@@ -82,6 +82,7 @@ fn breaths_are_journaled_at_the_rate_they_arrive() {
     let token = rest
         .split_once("token=")
         .map(|(_, t)| t.split('&').next().unwrap_or_default().to_string());
+    let token = token.or_else(|| common::page_token(&host));
     let addr = run.listen_addr();
     let mut conn = TcpStream::connect(addr).expect("the source accepts");
     conn.set_nodelay(true).ok();
@@ -108,7 +109,7 @@ fn breaths_are_journaled_at_the_rate_they_arrive() {
     let (ok, stdout, stderr) = run.finish();
     assert!(ok, "stderr: {stderr}");
     let summary: serde_json::Value = serde_json::from_str(&stdout).expect("a summary");
-    let j = Journal::open_read_only(&dir.path().join("j.sqlite")).unwrap();
+    let j = Journal::open_read_only(dir.path().join("j.sqlite")).unwrap();
     let walls: Vec<i64> = j
         .events::<serde_json::Value>()
         .unwrap()

@@ -542,7 +542,7 @@ fn long_evaluations(seed: u64, budget_min: f64) -> String {
 fn a_second_connection_loses_none_of_the_first_ones_lines() {
     let dir = tempfile::tempdir().unwrap();
     write(dir.path(), "exp.toml", &long_evaluations(11, 10.0));
-    let (mut run, mut a) = start_tcp(dir.path(), &[]);
+    let (run, mut a) = start_tcp(dir.path(), &[]);
     // Connection A: 5,000 lines at once (about 60 KB, more than the session
     // reads before B arrives), then it stays open: a breath every 10th line,
     // the others malformed (`12,abc,800`), each journaled either way.
@@ -613,7 +613,22 @@ fn a_second_connection_loses_none_of_the_first_ones_lines() {
         .filter(|e| e.0 == "malformed")
         .map(|e| e.1["reason"].as_str().unwrap_or_default().to_string())
         .collect();
-    assert_eq!(malformed.len(), 1, "{malformed:?}");
-    assert!(malformed[0].contains("carriage return"), "{malformed:?}");
-    assert_eq!(summary["malformed"], 1);
+    // Every malformed line of A is journaled too, and B's CR line once.
+    let from_a_malformed = n_a - a_times.len();
+    assert_eq!(malformed.len(), from_a_malformed + 1);
+    assert_eq!(
+        malformed
+            .iter()
+            .filter(|r| r.contains("`abc` is not a number"))
+            .count(),
+        from_a_malformed
+    );
+    assert_eq!(
+        malformed
+            .iter()
+            .filter(|r| r.contains("carriage return"))
+            .count(),
+        1
+    );
+    assert_eq!(summary["malformed"], from_a_malformed as u64 + 1);
 }

@@ -6,7 +6,16 @@ mod common;
 use common::{hilbo, json, s, small_experiment, stderr, write};
 
 fn study(extra: &[&str]) -> serde_json::Value {
-    let mut args = vec!["study", "--limit", "2", "--budgets", "1,2", "--resamples", "200", "--json"];
+    let mut args = vec![
+        "study",
+        "--limit",
+        "2",
+        "--budgets",
+        "1,2",
+        "--resamples",
+        "200",
+        "--json",
+    ];
     args.extend_from_slice(extra);
     let out = hilbo(&args);
     assert!(out.status.success(), "stderr: {}", stderr(&out));
@@ -82,10 +91,18 @@ fn identical_configs_pair_to_zero_and_subsets_follow_parity() {
 fn bad_arguments_are_refused() {
     let out = hilbo(&["study", "--subjects", "half"]);
     assert!(!out.status.success());
-    assert!(stderr(&out).contains("tuning, held-out or all"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("tuning, held-out or all"),
+        "{}",
+        stderr(&out)
+    );
     let out = hilbo(&["study", "--subjects", "all", "--variant", "nope"]);
     assert!(!out.status.success());
-    assert!(stderr(&out).contains("unknown --variant"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("unknown --variant"),
+        "{}",
+        stderr(&out)
+    );
     let out = hilbo(&["study", "--subjects", "all", "--budgets", "-1"]);
     assert!(!out.status.success());
 }

@@ -35,7 +35,10 @@ fn drive(
     let mut i = 0;
     while engine.phase() != Phase::Done && i < 20_000 {
         let ev = if i == 0 {
-            Event::Start { time_s: 0.0 }
+            Event::Start {
+                time_s: 0.0,
+                map_beside: false,
+            }
         } else if let Some(command) = command_at(i, &engine) {
             Event::Command {
                 time_s: now,
@@ -184,7 +187,10 @@ fn slices_are_not_recomputed_per_breath_and_wait_for_a_live_event() {
     let checked = small().check().unwrap();
     let mut engine = Engine::new(checked).unwrap();
     let mut m = SessionModel::new();
-    let start = Event::Start { time_s: 0.0 };
+    let start = Event::Start {
+        time_s: 0.0,
+        map_beside: false,
+    };
     let a = engine.handle(&start);
     m.observe(&engine, &start, &a, false);
     assert!(!m.slices_due());
@@ -342,7 +348,10 @@ fn loopback_needs_no_token_and_commands_are_vetted() {
     assert_eq!(post(addr, x, token).0, 503);
     // Feed the start of a session through the hooks.
     let mut engine = Engine::new(small().check().unwrap()).unwrap();
-    let start = Event::Start { time_s: 0.0 };
+    let start = Event::Start {
+        time_s: 0.0,
+        map_beside: false,
+    };
     let actions = engine.handle(&start);
     let mut inner = crate::runner::NoHooks;
     d.hooks(&mut inner).observe(&engine, &start, &actions, true);

@@ -456,7 +456,9 @@ fn project_timings(lower: &[f64; 6], upper: &[f64; 6], z: [f64; 3]) -> [f64; 3] 
         let width = upper[i + 1] - lower[i + 1];
         1.0 / (width * width)
     });
-    // The block structures of three ordered coordinates.
+    // The block structures of three ordered coordinates (the last is one
+    // block of all three).
+    #[allow(clippy::single_range_in_vec_init)]
     let structures: [&[std::ops::Range<usize>]; 4] =
         [&[0..1, 1..2, 2..3], &[0..2, 2..3], &[0..1, 1..3], &[0..3]];
     let mut best: Option<([f64; 3], f64)> = None;
@@ -477,7 +479,7 @@ fn project_timings(lower: &[f64; 6], upper: &[f64; 6], z: [f64; 3]) -> [f64; 3] 
                 y[i] = value;
             }
         }
-        if !possible || !(y[0] <= y[1] && y[1] <= y[2]) {
+        if !(possible && y[0] <= y[1] && y[1] <= y[2]) {
             continue;
         }
         let d: f64 = (0..3).map(|i| w[i] * (y[i] - zy[i]).powi(2)).sum();
@@ -494,11 +496,12 @@ fn project_timings(lower: &[f64; 6], upper: &[f64; 6], z: [f64; 3]) -> [f64; 3] 
     let mut x: [f64; 3] =
         std::array::from_fn(|i| (y[i] + shift[i]).clamp(lower[i + 1], upper[i + 1]));
     // Rounding of the shift may leave a gap a few ulps short of g; the
-    // guard's slack covers it, and the order itself is kept exactly.
-    if !(x[0] < x[1]) {
+    // guard's slack covers it, and the order itself is kept exactly (the
+    // values are clamped, hence finite).
+    if x[0] >= x[1] {
         x[1] = x[0] + g;
     }
-    if !(x[1] < x[2]) {
+    if x[1] >= x[2] {
         x[2] = x[1] + g;
     }
     x

@@ -106,7 +106,7 @@ use hilbo_core::estimate::{
     Breath, BreathFilter, BreathFilterConfig, Estimator, MetabolicUkf, Recording, TuneConfig,
     Verdict as BreathVerdict, tune,
 };
-use hilbo_core::optimizer::{Incumbent, Optimizer, OptimizerParams, OptimizerState, Proposal};
+use hilbo_core::optimizer::{FitUpdate, Incumbent, Optimizer, OptimizerState, Proposal};
 use hilbo_core::stopping::{
     CheckedRuleConfig, Decision, ExplorationTraces, FixedWindow, GittinsCache, GittinsRule,
     RuleConfig, RuleKind, SigmaOffset, StopReason, StoppingError, StoppingRule, ThresholdSpec,
@@ -149,6 +149,13 @@ pub const REANCHOR_BREATHS: usize = 5;
 /// that a tick of 0.1 s still changes the number (`f64` spacing at 1e10 is
 /// 2e-6 s).
 pub const MAX_CART_TIME_S: f64 = 1.0e10;
+
+/// Seconds of session time after which a MAP proposal computed beside the
+/// loop that has not arrived raises [`AlarmKind::ProposalLate`] (once per
+/// request). A proposal takes milliseconds to a second even at hundreds of
+/// evaluations, so this means the worker is stuck or the machine is
+/// overloaded.
+pub const PROPOSAL_LATE_S: f64 = 10.0;
 
 /// How a breath relates to the session clock, judged before it is handled
 /// ([`Engine::admission`]); handling it gives the same verdict.
@@ -223,6 +230,12 @@ pub enum Event {
     Start {
         /// Session time (s).
         time_s: f64,
+        /// Whether the session's MAP proposals are computed beside the
+        /// loop ([`Action::RequestMapProposal`], answered by
+        /// [`Event::MapProposal`]) rather than inside [`Engine::handle`].
+        /// Journals written before this field existed read as `false`.
+        #[serde(default)]
+        map_beside: bool,
     },
     /// A breath from the cart (not yet checked). Non-finite numbers are
     /// journaled as `null`.
@@ -276,6 +289,46 @@ pub enum Event {
         /// The proposal.
         proposal: Proposal,
     },
+    /// The MAP proposal requested by [`Action::RequestMapProposal`],
+    /// computed beside the loop.
+    MapProposal {
+        /// The job it answers.
+        job: u64,
+        /// The proposal and the fit it was made with, or why there is none.
+        outcome: MapOutcome,
+    },
+}
+
+/// The answer to [`Action::RequestMapProposal`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "outcome")]
+pub enum MapOutcome {
+    /// The proposal, and the hyperparameter fit the engine's optimiser
+    /// adopts ([`Optimizer::adopt_fit`]).
+    Proposed {
+        /// The proposal.
+        proposal: Proposal,
+        /// The fit.
+        fit: FitUpdate,
+    },
+    /// No proposal could be computed.
+    Failed {
+        /// Why.
+        message: String,
+    },
+}
+
+impl MapOutcome {
+    /// Compute the MAP proposal on `state` (what a runner does for
+    /// [`Action::RequestMapProposal`], on a worker thread or at once).
+    pub fn compute(state: OptimizerState) -> Self {
+        match hilbo_core::optimizer::propose_on_state(state) {
+            Ok((proposal, fit)) => MapOutcome::Proposed { proposal, fit },
+            Err(e) => MapOutcome::Failed {
+                message: e.to_string(),
+            },
+        }
+    }
 }
 
 impl Event {
@@ -290,13 +343,14 @@ impl Event {
             Event::DeviceAck { .. } => "device_ack",
             Event::DeviceFault { .. } => "device_fault",
             Event::BackgroundProposal { .. } => "background_proposal",
+            Event::MapProposal { .. } => "map_proposal",
         }
     }
 
     /// The event's session time, if it carries a finite one.
     pub fn time_s(&self) -> Option<f64> {
         let t = match self {
-            Event::Start { time_s }
+            Event::Start { time_s, .. }
             | Event::Breath { time_s, .. }
             | Event::Tick { time_s }
             | Event::Command { time_s, .. }
@@ -347,6 +401,11 @@ pub enum AlarmKind {
     /// The safety guard refused a planned setting; zero assistance was
     /// sent and the evaluation is recorded without that setting.
     SettingRefused,
+    /// The MAP proposal computed beside the loop was not ready
+    /// [`PROPOSAL_LATE_S`] after it was needed (its request, or the end of
+    /// the break for the one requested at the break's start); no evaluation
+    /// runs until it is.
+    ProposalLate,
 }
 
 impl AlarmKind {
@@ -361,6 +420,7 @@ impl AlarmKind {
             AlarmKind::EstimatorFailed => "estimator_failed",
             AlarmKind::ClockJump => "clock_jump",
             AlarmKind::SettingRefused => "setting_refused",
+            AlarmKind::ProposalLate => "proposal_late",
         }
     }
 }
@@ -649,6 +709,9 @@ pub struct Summary {
 }
 
 /// What the engine asks the world to do.
+// The summary makes `SessionFinished` large; an action lives only until the
+// runner has applied it, so its size does not matter here.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", tag = "action")]
 pub enum Action {
@@ -663,6 +726,16 @@ pub enum Action {
         /// Job number.
         job: u64,
         /// The optimiser's state at the start of the evaluation.
+        state: OptimizerState,
+    },
+    /// Compute the MAP proposal on this state beside the loop
+    /// ([`MapOutcome::compute`]); answer with [`Event::MapProposal`] with
+    /// the same job. Until it arrives no evaluation runs: the device keeps
+    /// the setting of the evaluation that just ended (it passed the guard).
+    RequestMapProposal {
+        /// Job number.
+        job: u64,
+        /// The optimiser's state after the evaluation that just ended.
         state: OptimizerState,
     },
     /// The job is no longer needed.
@@ -851,6 +924,9 @@ pub enum EngineError {
     /// The optimiser config is bad.
     #[error("optimiser: {0}")]
     Optimizer(#[from] hilbo_core::optimizer::OptimizerError),
+    /// The experiment's `[model]` is bad.
+    #[error("{0}")]
+    Model(#[from] crate::config::ConfigError),
 }
 
 /// One of the three stopping rules, by value (so the engine is `Clone`).
@@ -931,6 +1007,13 @@ pub struct Engine {
     job: u64,
     pending_job: Option<u64>,
     background: Option<Proposal>,
+    /// MAP proposals are computed beside the loop (set by [`Event::Start`]).
+    map_beside: bool,
+    /// Ignore `map_beside` (a what-if computes its own proposals).
+    inline_only: bool,
+    /// The MAP proposal requested and not yet answered: (job, requested at,
+    /// late alarm raised).
+    map_job: Option<(u64, f64, bool)>,
     evaluations: Vec<EvaluationRecord>,
     alarms: Vec<AlarmRecord>,
     previous: Option<Estimate>,
@@ -963,6 +1046,19 @@ fn guard_ok(config: &CheckedExperiment, x: &[f64]) -> bool {
 }
 
 impl Engine {
+    /// Compute MAP proposals inside [`Engine::handle`] whatever
+    /// [`Event::Start`] says (a what-if, whose data differ from the
+    /// journaled session's, cannot use the journaled proposals).
+    pub fn force_inline_proposals(&mut self) {
+        self.inline_only = true;
+        self.map_beside = false;
+    }
+
+    /// Whether a MAP proposal computed beside the loop is awaited.
+    pub fn awaiting_proposal(&self) -> bool {
+        self.map_job.is_some()
+    }
+
     /// A fresh engine in phase `Idle`; feed it [`Event::Start`].
     ///
     /// # Errors
@@ -974,10 +1070,7 @@ impl Engine {
         let rule = AnyRule::build(&rule_config, &cache)?;
         let ukf = MetabolicUkf::new(*config.ukf())?;
         let filter = BreathFilter::new(BreathFilterConfig::default())?;
-        let params = OptimizerParams {
-            seed: config.raw().seed as u32,
-            ..OptimizerParams::default()
-        };
+        let params = crate::config::optimizer_params(config.raw())?;
         let optimizer = Optimizer::new(config.search_space().clone(), params.check()?);
         Ok(Self {
             config,
@@ -1000,6 +1093,9 @@ impl Engine {
             job: 0,
             pending_job: None,
             background: None,
+            map_beside: false,
+            inline_only: false,
+            map_job: None,
             evaluations: Vec::new(),
             alarms: Vec::new(),
             previous: None,
@@ -1148,8 +1244,9 @@ impl Engine {
             }
         }
         match event {
-            Event::Start { time_s } => {
+            Event::Start { time_s, map_beside } => {
                 if self.phase == Phase::Idle {
+                    self.map_beside = *map_beside && !self.inline_only;
                     self.time_s = *time_s;
                     self.last_breath_s = *time_s;
                     self.set_phase(Phase::Exploration, &mut out);
@@ -1187,6 +1284,7 @@ impl Engine {
                     self.background = Some(proposal.clone());
                 }
             }
+            Event::MapProposal { job, outcome } => self.on_map_proposal(*job, outcome, &mut out),
         }
         if self.phase != Phase::Idle {
             self.check_budget(&mut out);
@@ -1370,11 +1468,20 @@ impl Engine {
 
     fn start_optimisation(&mut self, out: &mut Vec<Action>) {
         self.opt_start_s = Some(self.time_s);
+        // A proposal requested at the start of the break is late only from
+        // now on.
+        if let Some((_, at, _)) = self.map_job.as_mut() {
+            *at = self.time_s;
+        }
         self.set_phase(Phase::Optimisation, out);
         self.start_optimisation_evaluation(out);
     }
 
     fn start_optimisation_evaluation(&mut self, out: &mut Vec<Action>) {
+        if self.map_job.is_some() && self.override_setting.is_none() {
+            // Waiting for the MAP proposal: it starts the evaluation.
+            return;
+        }
         let (x, proposer) = match self.override_setting.take() {
             Some(x) => (x, Proposer::Operator),
             None => match self.next.take() {
@@ -1429,7 +1536,52 @@ impl Engine {
                 out.push(Action::CancelBackgroundProposal { job });
             }
         }
-        let asked = self.optimizer.ask().map(|mut p| {
+        if self.map_beside {
+            if self.map_job.is_none() {
+                self.job += 1;
+                self.map_job = Some((self.job, self.time_s, false));
+                out.push(Action::RequestMapProposal {
+                    job: self.job,
+                    state: self.optimizer.state(),
+                });
+            }
+            return;
+        }
+        let asked = self.optimizer.ask().map_err(|e| e.to_string());
+        self.take_map_proposal(asked, out);
+    }
+
+    /// The MAP proposal computed beside the loop: adopt its fit, take it
+    /// (as [`Self::choose_next`] takes an inline one) and start the
+    /// evaluation that waited for it.
+    fn on_map_proposal(&mut self, job: u64, outcome: &MapOutcome, out: &mut Vec<Action>) {
+        if self.map_job.is_none_or(|(j, _, _)| j != job) {
+            return;
+        }
+        self.map_job = None;
+        let asked = match outcome {
+            MapOutcome::Proposed { proposal, fit } => match self.optimizer.adopt_fit(fit.clone()) {
+                Ok(()) => Ok(proposal.clone()),
+                Err(e) => Err(e.to_string()),
+            },
+            MapOutcome::Failed { message } => Err(message.clone()),
+        };
+        if self.phase != Phase::Optimisation || self.current.is_some() {
+            // An operator override started an evaluation meanwhile: the
+            // proposal is kept for the next stop.
+            if let Ok(p) = asked {
+                self.take_map_proposal(Ok(p), out);
+            }
+            return;
+        }
+        self.take_map_proposal(asked, out);
+        self.start_optimisation_evaluation(out);
+    }
+
+    /// Take a MAP proposal (or its failure) as the next setting: projected
+    /// onto the device-feasible set and guard-checked, else the incumbent.
+    fn take_map_proposal(&mut self, asked: Result<Proposal, String>, out: &mut Vec<Action>) {
+        let asked = asked.map(|mut p| {
             if let Some(x) = self.config.feasible(&p.x) {
                 p.x = x;
             }
@@ -1446,7 +1598,7 @@ impl Engine {
             }
             other => {
                 let why = match other {
-                    Err(e) => e.to_string(),
+                    Err(e) => e,
                     Ok(_) => "the MAP proposal is outside the safe bounds".into(),
                 };
                 let fallback = self
@@ -1723,6 +1875,9 @@ impl Engine {
         if let Some(job) = self.pending_job.take() {
             out.push(Action::CancelBackgroundProposal { job });
         }
+        if let Some((job, _, _)) = self.map_job.take() {
+            out.push(Action::CancelBackgroundProposal { job });
+        }
         self.next = None;
         if self.config.validation().is_empty() {
             return self.finish_session(out);
@@ -1768,6 +1923,9 @@ impl Engine {
             self.finish_current("stopped", out);
         }
         if let Some(job) = self.pending_job.take() {
+            out.push(Action::CancelBackgroundProposal { job });
+        }
+        if let Some((job, _, _)) = self.map_job.take() {
             out.push(Action::CancelBackgroundProposal { job });
         }
         out.push(Action::SetDevice {
@@ -1844,6 +2002,20 @@ impl Engine {
         if self.phase == Phase::Break && self.time_s >= self.break_end_s {
             self.start_optimisation(out);
             return;
+        }
+        if let Some((job, at, false)) = self.map_job {
+            // During the break the proposal is not needed yet.
+            if self.phase != Phase::Break && self.time_s - at >= PROPOSAL_LATE_S {
+                self.map_job = Some((job, at, true));
+                self.alarm(
+                    AlarmKind::ProposalLate,
+                    format!(
+                        "the MAP proposal is not ready {:.0} s after the evaluation ended; the device keeps the last setting and no breath is attributed until it arrives",
+                        self.time_s - at
+                    ),
+                    out,
+                );
+            }
         }
         let measuring = matches!(
             self.phase,

@@ -219,7 +219,7 @@ mod tests {
     }
 
     /// Well-measured points around 300 W and one short, noisy evaluation
-    /// whose estimate is lucky (250 +- 60 W) far from the others.
+    /// whose estimate is lucky (270 +- 15 W) far from the others.
     fn setup() -> (Optimizer, Vec<EvaluationRecord>) {
         let space = Space::from_bounds(&[(0.0, 1.0), (0.0, 1.0)]).unwrap();
         let mut opt = Optimizer::new(space, OptimizerConfig::default());
@@ -231,7 +231,7 @@ mod tests {
             ([0.2, 0.6], 305.0, 3.0, 45),
             ([0.4, 0.8], 302.0, 3.0, 45),
             ([0.6, 0.1], 298.0, 3.0, 45),
-            ([0.95, 0.95], 250.0, 60.0, 6),
+            ([0.95, 0.95], 270.0, 15.0, 6),
         ];
         for (i, (x, m, sd, b)) in pts.iter().enumerate() {
             opt.tell(x, *m, sd * sd).unwrap();

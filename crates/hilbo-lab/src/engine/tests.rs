@@ -16,10 +16,23 @@ fn small() -> ExperimentConfig {
 
 /// Drive an engine with the virtual subject; returns events and actions.
 fn drive(config: ExperimentConfig, faults: bool) -> (Engine, Vec<Event>, Vec<Action>) {
+    drive_with(config, faults, false)
+}
+
+/// [`drive`], with MAP proposals computed beside the loop when `beside`
+/// (answered as the next event, as a runner without a worker does).
+fn drive_with(
+    config: ExperimentConfig,
+    faults: bool,
+    beside: bool,
+) -> (Engine, Vec<Event>, Vec<Action>) {
     let checked = config.check().unwrap();
     let mut stream = VirtualBreaths::new(VirtualConfig::new(7), checked.space()).unwrap();
     let mut engine = Engine::new(checked).unwrap();
-    let mut events = vec![Event::Start { time_s: 0.0 }];
+    let mut events = vec![Event::Start {
+        time_s: 0.0,
+        map_beside: beside,
+    }];
     let mut actions = Vec::new();
     let mut next_tick = 5.0;
     let mut i = 0;
@@ -80,12 +93,156 @@ fn drive(config: ExperimentConfig, faults: bool) -> (Engine, Vec<Event>, Vec<Act
                 let t = events[i].time_s().unwrap_or(0.0);
                 stream.set_device(t, command);
             }
+            if let Action::RequestMapProposal { job, state } = a {
+                let outcome = MapOutcome::compute(state.clone());
+                events.insert(i + 1, Event::MapProposal { job: *job, outcome });
+            }
         }
         actions.extend(acts);
         i += 1;
     }
     events.truncate(i);
     (engine, events, actions)
+}
+
+/// What a session decided: each evaluation (setting, breaths, estimate,
+/// reason) and each proposal.
+fn decided(actions: &[Action]) -> Vec<String> {
+    actions
+        .iter()
+        .filter(|a| {
+            matches!(
+                a,
+                Action::EvaluationFinished(_) | Action::ProposalMade { .. } | Action::Decision(_)
+            )
+        })
+        .map(|a| serde_json::to_string(a).unwrap())
+        .collect()
+}
+
+#[test]
+fn map_proposals_beside_the_loop_decide_exactly_as_inline_ones() {
+    for faults in [false, true] {
+        let (mut e1, _, a1) = drive_with(small(), faults, false);
+        let (mut e2, events, a2) = drive_with(small(), faults, true);
+        let requests = a2
+            .iter()
+            .filter(|a| matches!(a, Action::RequestMapProposal { .. }))
+            .count();
+        assert!(requests >= 2, "{requests} MAP requests");
+        assert!(
+            !a1.iter()
+                .any(|a| matches!(a, Action::RequestMapProposal { .. }))
+        );
+        assert_eq!(decided(&a1), decided(&a2));
+        assert_eq!(
+            serde_json::to_string(&e1.summary_so_far()).unwrap(),
+            serde_json::to_string(&e2.summary_so_far()).unwrap()
+        );
+        // The journaled events (with the proposals) replay to the same
+        // decisions without computing a proposal.
+        let mut fresh = Engine::new(small().check().unwrap()).unwrap();
+        let mut a3 = Vec::new();
+        for ev in &events {
+            let json = serde_json::to_string(ev).unwrap();
+            a3.extend(fresh.handle(&serde_json::from_str(&json).unwrap()));
+        }
+        assert_eq!(decided(&a2), decided(&a3));
+    }
+}
+
+#[test]
+fn while_a_map_proposal_is_awaited_breaths_are_not_attributed_and_a_late_one_alarms() {
+    let checked = small().check().unwrap();
+    let mut stream = VirtualBreaths::new(VirtualConfig::new(7), checked.space()).unwrap();
+    let mut engine = Engine::new(checked).unwrap();
+    let mut pending = None;
+    let mut t = 0.0;
+    let mut acts = engine.handle(&Event::Start {
+        time_s: 0.0,
+        map_beside: true,
+    });
+    let mut next_tick = 5.0;
+    // Run until the first MAP request; hold it back.
+    while pending.is_none() {
+        for a in &acts {
+            if let Action::SetDevice { command } = a {
+                stream.set_device(t, command);
+            }
+            if let Action::RequestMapProposal { job, state } = a {
+                pending = Some((*job, state.clone()));
+            }
+        }
+        let ev = if stream.peek_time() <= next_tick {
+            let b = stream.next_breath();
+            t = b.time_s;
+            Event::Breath {
+                time_s: b.time_s,
+                vo2_ml_min: b.vo2_ml_min,
+                vco2_ml_min: b.vco2_ml_min,
+            }
+        } else {
+            t = next_tick;
+            next_tick += 5.0;
+            Event::Tick { time_s: t }
+        };
+        acts = engine.handle(&ev);
+    }
+    assert!(engine.awaiting_proposal());
+    // The first proposal is requested at the start of the break. Through
+    // the break and 20 s after it, breaths and ticks while waiting: nothing
+    // attributed, one late alarm (after the break, not during it).
+    assert_eq!(engine.phase(), Phase::Break);
+    let mut t_opt = None;
+    let mut late = 0;
+    while t_opt.is_none_or(|t0| t < t0 + 20.0) {
+        if t_opt.is_none() && engine.phase() == Phase::Optimisation {
+            t_opt = Some(t);
+        }
+        let b = stream.next_breath();
+        t = b.time_s;
+        for ev in [
+            Event::Breath {
+                time_s: b.time_s,
+                vo2_ml_min: b.vo2_ml_min,
+                vco2_ml_min: b.vco2_ml_min,
+            },
+            Event::Tick { time_s: b.time_s },
+        ] {
+            for a in engine.handle(&ev) {
+                match a {
+                    Action::Decision(_)
+                    | Action::EvaluationStarted { .. }
+                    | Action::EvaluationFinished(_) => {
+                        panic!("{a:?} while waiting for the proposal")
+                    }
+                    Action::Alarm(r) if r.kind == AlarmKind::ProposalLate => {
+                        assert_eq!(engine.phase(), Phase::Optimisation);
+                        late += 1
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
+    assert_eq!(late, 1);
+    // A stale answer is ignored; the awaited one starts the evaluation.
+    let (job, state) = pending.unwrap();
+    let stale = engine.handle(&Event::MapProposal {
+        job: job + 100,
+        outcome: MapOutcome::compute(state.clone()),
+    });
+    assert!(stale.is_empty() && engine.awaiting_proposal());
+    let acts = engine.handle(&Event::MapProposal {
+        job,
+        outcome: MapOutcome::compute(state),
+    });
+    assert!(!engine.awaiting_proposal());
+    assert!(
+        acts.iter()
+            .any(|a| matches!(a, Action::EvaluationStarted { .. })),
+        "{acts:?}"
+    );
 }
 
 #[test]
@@ -205,7 +362,10 @@ fn faults_keep_the_session_running() {
 #[test]
 fn cart_silence_alarms_zeroes_and_restarts() {
     let mut engine = Engine::new(small().check().unwrap()).unwrap();
-    engine.handle(&Event::Start { time_s: 0.0 });
+    engine.handle(&Event::Start {
+        time_s: 0.0,
+        map_beside: false,
+    });
     for k in 1..=4 {
         engine.handle(&Event::Breath {
             time_s: 2.5 * k as f64,
@@ -262,7 +422,10 @@ fn cart_silence_alarms_zeroes_and_restarts() {
 #[test]
 fn pause_resume_and_override() {
     let mut engine = Engine::new(small().check().unwrap()).unwrap();
-    engine.handle(&Event::Start { time_s: 0.0 });
+    engine.handle(&Event::Start {
+        time_s: 0.0,
+        map_beside: false,
+    });
     let a = engine.handle(&Event::Command {
         time_s: 1.0,
         command: OperatorCommand::Pause,
@@ -349,7 +512,7 @@ mod props {
             let space = checked.space().clone();
             let mut engine = Engine::new(checked).unwrap();
             let mut t = 0.0;
-            let mut all = engine.handle(&Event::Start { time_s: 0.0 });
+            let mut all = engine.handle(&Event::Start { time_s: 0.0, map_beside: false });
             for (kind, dt, x) in script {
                 t += dt;
                 let ev = match kind {
@@ -610,14 +773,6 @@ fn a_clone_continues_exactly_like_the_original() {
     assert_eq!(a.summary(), b.summary());
 }
 
-fn breath_at(t: f64) -> Event {
-    Event::Breath {
-        time_s: t,
-        vo2_ml_min: 1000.0,
-        vco2_ml_min: 850.0,
-    }
-}
-
 fn decisions(actions: &[Action]) -> Vec<&DecisionRecord> {
     actions
         .iter()
@@ -671,7 +826,10 @@ fn the_first_breath_of_the_session_is_not_counted_for_the_first_setting() {
     let mut engine = Engine::new(small().check().unwrap()).unwrap();
     // An external cart: the session starts at the first breath's time, and
     // that breath was measured before the first setting was sent.
-    let start = engine.handle(&Event::Start { time_s: 10.0 });
+    let start = engine.handle(&Event::Start {
+        time_s: 10.0,
+        map_beside: false,
+    });
     assert!(start.iter().any(|a| matches!(
         a,
         Action::EvaluationStarted { index: 0, time_s, .. } if *time_s == 10.0
@@ -687,14 +845,20 @@ fn the_first_breath_of_the_session_is_not_counted_for_the_first_setting() {
     // The virtual subject starts at 0 and breathes after it: its first
     // breath counts.
     let mut v = Engine::new(small().check().unwrap()).unwrap();
-    v.handle(&Event::Start { time_s: 0.0 });
+    v.handle(&Event::Start {
+        time_s: 0.0,
+        map_beside: false,
+    });
     assert_eq!(decisions(&breathe(&mut v, 2.5, 1000.0, 850.0)).len(), 1);
 }
 
 #[test]
 fn the_break_ends_on_a_tick_and_the_breath_spanning_it_is_not_counted() {
     let mut engine = Engine::new(small().check().unwrap()).unwrap();
-    engine.handle(&Event::Start { time_s: 0.0 });
+    engine.handle(&Event::Start {
+        time_s: 0.0,
+        map_beside: false,
+    });
     // Breaths every 2.5 s; ticks on the grid 1 + 5 k, each before the first
     // breath after it (as a runner orders them).
     let mut t = 0.0;
@@ -754,7 +918,10 @@ fn the_break_ends_on_a_tick_and_the_breath_spanning_it_is_not_counted() {
 #[test]
 fn an_implausible_breath_moves_no_clock() {
     let mut engine = Engine::new(small().check().unwrap()).unwrap();
-    engine.handle(&Event::Start { time_s: 10.0 });
+    engine.handle(&Event::Start {
+        time_s: 10.0,
+        map_beside: false,
+    });
     breathe(&mut engine, 10.0, 1000.0, 850.0);
     breathe(&mut engine, 12.5, 1000.0, 850.0);
     for (t, vo2, vco2, reason) in [
@@ -794,7 +961,10 @@ fn five_agreeing_breaths_re_anchor_the_clock_and_one_never_does() {
         ..small()
     };
     let mut engine = Engine::new(config.check().unwrap()).unwrap();
-    engine.handle(&Event::Start { time_s: 0.0 });
+    engine.handle(&Event::Start {
+        time_s: 0.0,
+        map_beside: false,
+    });
     let mut t = 0.0;
     for _ in 0..8 {
         t += 2.5;

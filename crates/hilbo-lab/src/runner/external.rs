@@ -81,7 +81,9 @@ use hilbo_core::optimizer::{OptimizerState, Proposal};
 
 use crate::clock::{CartClock, CartStep, Speed};
 use crate::config::ExperimentConfig;
-use crate::engine::{Admission, Engine, Event, MAX_CART_TIME_S, OperatorCommand, Phase, Summary};
+use crate::engine::{
+    Admission, Engine, Event, MAX_CART_TIME_S, MapOutcome, OperatorCommand, Phase, Summary,
+};
 use crate::source::{ExternalSource, SourceItem, SourceSpec};
 
 use super::{
@@ -135,7 +137,49 @@ pub fn run_external(
         other => other.clone(),
     };
     let mut state = State::new(options, is_file);
+    // A live session computes MAP proposals on a worker thread, so the loop
+    // keeps reading and journaling breaths while the optimiser works; a
+    // file at full speed computes them at once (exact replay).
+    lp.map_worker = !simulated_background;
     state.replay(&mut lp, &replay, hooks)?;
+    lp.drain_follow_ups(hooks)?;
+    std::thread::scope(|scope| {
+        if lp.map_worker {
+            let (job_tx, job_rx) = mpsc::channel::<(u64, OptimizerState)>();
+            let (res_tx, res_rx) = tokio::sync::mpsc::unbounded_channel();
+            scope.spawn(move || map_worker(job_rx, res_tx));
+            state.map = Some(MapWorker {
+                jobs: job_tx,
+                results: res_rx,
+                submitted: None,
+            });
+        }
+        let r = run_with(
+            &mut state,
+            &mut lp,
+            &rt,
+            &source,
+            proposer,
+            simulated_background,
+            hooks,
+        );
+        // Dropping the job sender ends the worker.
+        state.map = None;
+        r
+    })?;
+    lp.finish(options.journal.as_deref())
+}
+
+/// The source loop with the background (MCMC) proposer, if any.
+fn run_with(
+    state: &mut State,
+    lp: &mut Loop,
+    rt: &tokio::runtime::Runtime,
+    source: &SourceSpec,
+    proposer: Option<&mut dyn BackgroundProposer>,
+    simulated_background: bool,
+    hooks: &mut dyn SessionHooks,
+) -> Result<(), RunError> {
     match proposer {
         Some(p) if !simulated_background => std::thread::scope(|scope| {
             let (job_tx, job_rx) = mpsc::channel::<(u64, OptimizerState)>();
@@ -146,7 +190,7 @@ pub fn run_external(
                 results: res_rx,
                 submitted: None,
             };
-            let r = rt.block_on(state.run(&mut lp, &source, &mut bg, hooks));
+            let r = rt.block_on(state.run(lp, source, &mut bg, hooks));
             if lp.pending.is_some() {
                 hooks.notice("waiting for the background proposal in progress to finish");
             }
@@ -155,11 +199,34 @@ pub fn run_external(
         }),
         Some(p) => {
             let mut bg = Background::Simulated(p);
-            rt.block_on(state.run(&mut lp, &source, &mut bg, hooks))
+            rt.block_on(state.run(lp, source, &mut bg, hooks))
         }
-        None => rt.block_on(state.run(&mut lp, &source, &mut Background::None, hooks)),
-    }?;
-    lp.finish(options.journal.as_deref())
+        None => rt.block_on(state.run(lp, source, &mut Background::None, hooks)),
+    }
+}
+
+/// Compute MAP proposals for the latest job sent (older queued jobs are
+/// superseded) until the sender is dropped.
+fn map_worker(
+    jobs: mpsc::Receiver<(u64, OptimizerState)>,
+    results: tokio::sync::mpsc::UnboundedSender<(u64, MapOutcome)>,
+) {
+    while let Ok(mut job) = jobs.recv() {
+        while let Ok(newer) = jobs.try_recv() {
+            job = newer;
+        }
+        let outcome = MapOutcome::compute(job.1);
+        if results.send((job.0, outcome)).is_err() {
+            return;
+        }
+    }
+}
+
+/// The MAP proposal worker of a live session.
+struct MapWorker {
+    jobs: JobTx,
+    results: tokio::sync::mpsc::UnboundedReceiver<(u64, MapOutcome)>,
+    submitted: Option<u64>,
 }
 
 /// Compute proposals for the latest job sent (older queued jobs are
@@ -210,6 +277,8 @@ struct State {
     schedule: Option<(f64, Instant, f64)>,
     /// An item read but not yet due.
     held: VecDeque<(SourceItem, Option<Instant>)>,
+    /// The MAP proposal worker (a live session).
+    map: Option<MapWorker>,
 }
 
 impl State {
@@ -232,6 +301,7 @@ impl State {
             skip: 0,
             schedule: None,
             held: VecDeque::new(),
+            map: None,
         }
     }
 
@@ -244,7 +314,7 @@ impl State {
         let tick_s = self.tick_s;
         lp.replay(events, hooks, |lp, ev| {
             match ev {
-                Event::Start { time_s } => {
+                Event::Start { time_s, .. } => {
                     self.started = true;
                     self.next_tick = time_s + tick_s;
                 }
@@ -308,6 +378,12 @@ impl State {
         let mut ended = false;
         while lp.engine.phase() != Phase::Done {
             self.submit(lp, bg);
+            self.submit_map(lp);
+            while let Some((job, outcome)) =
+                self.map.as_mut().and_then(|m| m.results.try_recv().ok())
+            {
+                self.deliver_map(lp, bg, job, outcome, hooks)?;
+            }
             if let Background::Worker { results, .. } = bg {
                 while let Ok((job, p)) = results.try_recv() {
                     self.deliver(lp, job, p, hooks)?;
@@ -354,8 +430,35 @@ impl State {
                 continue;
             }
             let worker_alive = matches!(bg, Background::Worker { .. });
+            let map_alive = self.map.is_some();
             let next = tokio::select! {
                 biased;
+                r = async {
+                    match self.map.as_mut() {
+                        Some(m) => m.results.recv().await,
+                        None => None,
+                    }
+                }, if map_alive => {
+                    match r {
+                        Some((job, outcome)) => self.deliver_map(lp, bg, job, outcome, hooks)?,
+                        // The worker is gone (it panicked): compute MAP
+                        // proposals on the loop from now on.
+                        None => {
+                            hooks.notice("the MAP proposal worker stopped: proposals are computed on the session loop from now on");
+                            self.map = None;
+                            lp.map_worker = false;
+                            if let Some(m) = lp.map_request.as_ref() {
+                                lp.follow_ups.insert(0, Event::MapProposal {
+                                    job: m.0,
+                                    outcome: MapOutcome::compute(m.1.clone()),
+                                });
+                                lp.map_request = None;
+                                lp.drain_follow_ups(hooks)?;
+                            }
+                        }
+                    }
+                    continue;
+                }
                 r = async {
                     match bg {
                         Background::Worker { results, .. } => results.recv().await,
@@ -461,7 +564,15 @@ impl State {
                     if start {
                         self.started = true;
                         self.next_tick = time_s + self.tick_s;
-                        self.emit(lp, bg, Event::Start { time_s }, hooks)?;
+                        self.emit(
+                            lp,
+                            bg,
+                            Event::Start {
+                                time_s,
+                                map_beside: true,
+                            },
+                            hooks,
+                        )?;
                     }
                     start
                 } else {
@@ -612,6 +723,31 @@ impl State {
         lp.drain_follow_ups(hooks)?;
         self.submit(lp, bg);
         Ok(())
+    }
+
+    /// Send a requested MAP job to its worker.
+    fn submit_map(&mut self, lp: &Loop) {
+        if let (Some(m), Some((job, state))) = (self.map.as_mut(), lp.map_request.as_ref()) {
+            if m.submitted != Some(*job) {
+                m.submitted = Some(*job);
+                let _ = m.jobs.send((*job, state.clone()));
+            }
+        }
+    }
+
+    /// A MAP worker's result: an event if its job is still wanted.
+    fn deliver_map(
+        &mut self,
+        lp: &mut Loop,
+        bg: &mut Background<'_>,
+        job: u64,
+        outcome: MapOutcome,
+        hooks: &mut dyn SessionHooks,
+    ) -> Result<(), RunError> {
+        if lp.map_request.as_ref().is_none_or(|r| r.0 != job) {
+            return Ok(());
+        }
+        self.emit(lp, bg, Event::MapProposal { job, outcome }, hooks)
     }
 
     /// Send a new background job to the worker.

@@ -62,7 +62,7 @@ use hilbo_core::optimizer::{OptimizerState, Proposal};
 use crate::clock::Speed;
 use crate::config::{ConfigError, ExperimentConfig};
 use crate::device::{DeviceCommand, DeviceError, DeviceLink, DeviceTarget, ProfileParams};
-use crate::engine::{Action, Engine, EngineError, Event, OperatorCommand, Summary};
+use crate::engine::{Action, Engine, EngineError, Event, MapOutcome, OperatorCommand, Summary};
 use crate::journal::{
     AlarmRow, BreathRow, BreathVerdict, DecisionRow, DeviceCommandRow, EvaluationRow, Journal,
     JournalError, ProposalRow, SessionMeta,
@@ -249,6 +249,11 @@ struct Loop {
     background: bool,
     /// A requested background proposal: (due session time, job, state).
     pending: Option<(f64, u64, OptimizerState)>,
+    /// A requested MAP proposal not yet answered: (job, state).
+    map_request: Option<(u64, OptimizerState)>,
+    /// MAP proposals go to a worker thread (a live session); otherwise they
+    /// are computed at once and answered before the next event.
+    map_worker: bool,
     /// Events the device produced, handled next.
     follow_ups: Vec<Event>,
     mcmc_compute_s: f64,
@@ -272,6 +277,8 @@ impl Loop {
             journal,
             background,
             pending: None,
+            map_request: None,
+            map_worker: false,
             follow_ups: Vec::new(),
             mcmc_compute_s,
             now: 0.0,
@@ -290,6 +297,7 @@ impl Loop {
             None => 0,
         };
         let actions = self.engine.handle(&event);
+        self.answered(&event);
         self.apply(now, seq, &actions, true)?;
         self.record_unused_breath(seq, &event, &actions)?;
         if matches!(event, Event::Tick { .. }) {
@@ -328,6 +336,7 @@ impl Loop {
                 self.now = self.now.max(t);
             }
             let actions = self.engine.handle(ev);
+            self.answered(ev);
             self.apply(self.now, *seq, &actions, false)?;
             self.record_unused_breath(*seq, ev, &actions)?;
             hooks.observe(&self.engine, ev, &actions, false);
@@ -338,6 +347,8 @@ impl Loop {
         if let Some(j) = self.journal.as_mut() {
             j.commit_batch()?;
         }
+        // Killed while a MAP proposal was being computed: ask again.
+        self.serve_map();
         hooks.notice(&format!(
             "resumed: {} journaled events replayed, session time {:.1} s, phase {:?}",
             events.len(),
@@ -345,6 +356,32 @@ impl Loop {
             self.engine.phase()
         ));
         Ok(())
+    }
+
+    /// A MAP proposal event answers the request it names.
+    fn answered(&mut self, event: &Event) {
+        if let Event::MapProposal { job, .. } = event {
+            if self.map_request.as_ref().is_some_and(|r| r.0 == *job) {
+                self.map_request = None;
+            }
+        }
+    }
+
+    /// Without a worker, compute the requested MAP proposal now; it is
+    /// handled next, before any other event (as if computed inline).
+    fn serve_map(&mut self) {
+        if self.map_worker {
+            return;
+        }
+        if let Some((job, state)) = self.map_request.take() {
+            self.follow_ups.insert(
+                0,
+                Event::MapProposal {
+                    job,
+                    outcome: MapOutcome::compute(state),
+                },
+            );
+        }
     }
 
     /// Apply the effects of `actions` (at session time `t`).
@@ -363,10 +400,21 @@ impl Loop {
                 Action::StartBackgroundProposal { job, state } if self.background => {
                     self.pending = Some((t + self.mcmc_compute_s, *job, state.clone()));
                 }
+                Action::RequestMapProposal { job, state } => {
+                    self.map_request = Some((*job, state.clone()));
+                    if live {
+                        self.serve_map();
+                    }
+                }
                 Action::CancelBackgroundProposal { job }
                     if self.pending.as_ref().is_some_and(|p| p.1 == *job) =>
                 {
                     self.pending = None;
+                }
+                Action::CancelBackgroundProposal { job }
+                    if self.map_request.as_ref().is_some_and(|p| p.0 == *job) =>
+                {
+                    self.map_request = None;
                 }
                 _ => {}
             }

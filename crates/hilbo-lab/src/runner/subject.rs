@@ -83,7 +83,10 @@ pub fn run_virtual(
     while lp.engine.phase() != Phase::Done {
         let event = if first {
             first = false;
-            Event::Start { time_s: 0.0 }
+            Event::Start {
+                time_s: 0.0,
+                map_beside: true,
+            }
         } else if let Some(command) = hooks.poll_command() {
             Event::Command {
                 time_s: lp.now,

@@ -17,14 +17,14 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use hilbo_core::stopping::{GittinsCache, RuleKind};
 use hilbo_core::kernel::KernelKind;
 use hilbo_core::optimizer::IncumbentRule;
 use hilbo_core::prior::LengthscalePrior;
+use hilbo_core::stopping::{GittinsCache, RuleKind};
 use hilbo_sim::functions::Benchmark;
 use hilbo_sim::simulate::{
-    ModelOptions, PwLevel, SIMULATION_CANDIDATES, SIMULATION_REFIT_EVERY, SIMULATION_RESTARTS, SimulationParams,
-    Threshold, TrialResult, run_trial, trial_csv, trial_dump, trial_seed,
+    ModelOptions, PwLevel, SIMULATION_CANDIDATES, SIMULATION_REFIT_EVERY, SIMULATION_RESTARTS,
+    SimulationParams, Threshold, TrialResult, run_trial, trial_csv, trial_dump, trial_seed,
 };
 use hilbo_sim::sweep::write_atomic;
 use serde::Serialize;
@@ -170,9 +170,10 @@ pub fn params(args: &Args) -> anyhow::Result<SimulationParams> {
 fn model_options(args: &Args) -> anyhow::Result<ModelOptions> {
     let kernel: KernelKind = serde_json::from_value(serde_json::Value::String(args.kernel.clone()))
         .map_err(|_| anyhow::anyhow!("--kernel must be matern52, matern32, matern12 or se"))?;
-    let lengthscale_prior: LengthscalePrior =
-        serde_json::from_value(serde_json::Value::String(args.lengthscale_prior.clone()))
-            .map_err(|_| anyhow::anyhow!("--lengthscale-prior must be gamma or dimension_scaled"))?;
+    let lengthscale_prior: LengthscalePrior = serde_json::from_value(serde_json::Value::String(
+        args.lengthscale_prior.clone(),
+    ))
+    .map_err(|_| anyhow::anyhow!("--lengthscale-prior must be gamma or dimension_scaled"))?;
     anyhow::ensure!(
         args.incumbent_kappa.is_finite() && args.incumbent_kappa >= 0.0,
         "--incumbent-kappa must be finite and >= 0, got {}",

@@ -36,7 +36,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use hilbo_core::estimate::{Estimator, FixedTauLeastSquares, LeastSquaresConfig};
-use hilbo_core::optimizer::{Optimizer, OptimizerParams};
+use hilbo_core::optimizer::Optimizer;
 use hilbo_core::space::Space;
 use hilbo_core::stopping::RuleKind;
 use hilbo_lab::clock::Speed;
@@ -268,10 +268,7 @@ fn run_earlier_studies(
     let checked = config.check()?;
     let energy = *checked.energy();
     let mut stream = stream_of(member);
-    let params = OptimizerParams {
-        seed: checked.raw().seed as u32,
-        ..OptimizerParams::default()
-    };
+    let params = hilbo_lab::config::optimizer_params(checked.raw())?;
     let mut optimizer = Optimizer::new(space.clone(), params.check()?);
     let mut ls = FixedTauLeastSquares::new(LeastSquaresConfig::default())?;
     let mut t = 0.0;

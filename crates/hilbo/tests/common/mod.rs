@@ -149,3 +149,22 @@ pub fn hilbo_in(dir: &Path, args: &[&str]) -> Output {
         .output()
         .expect("the hilbo binary runs")
 }
+
+/// The session token the dashboard page at `host` (`ip:port`) carries
+/// (a command needs it even on loopback).
+#[allow(dead_code)]
+pub fn page_token(host: &str) -> Option<String> {
+    use std::io::{Read, Write};
+    let mut conn = std::net::TcpStream::connect(host).ok()?;
+    write!(
+        conn,
+        "GET / HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n"
+    )
+    .ok()?;
+    let mut page = String::new();
+    conn.read_to_string(&mut page).ok()?;
+    page.split("window.HILBO_TOKEN = \"")
+        .nth(1)
+        .and_then(|r| r.split('"').next())
+        .map(str::to_string)
+}
