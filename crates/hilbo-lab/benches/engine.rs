@@ -37,6 +37,7 @@ fn drive_until(
 ) -> Event {
     engine.handle(&Event::Start {
         time_s: 0.0,
+        protocol: hilbo_lab::engine::PROTOCOL,
         map_beside: false,
     });
     loop {

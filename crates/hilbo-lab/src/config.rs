@@ -1030,6 +1030,7 @@ mod tests {
         let mut engine = Engine::new(c.with_guard(tighter)).unwrap();
         let mut out = engine.handle(&Event::Start {
             time_s: 0.0,
+            protocol: crate::engine::PROTOCOL,
             map_beside: false,
         });
         for i in 1..=3 {

@@ -182,7 +182,7 @@ proptest! {
         let guard = checked.guard().clone();
         let mut engine = Engine::new(checked).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xb0);
-        let mut actions = engine.handle(&Event::Start { time_s: 0.0, map_beside: false });
+        let mut actions = engine.handle(&Event::Start { time_s: 0.0, protocol: hilbo_lab::engine::PROTOCOL, map_beside: false });
         let mut all = actions.clone();
         let mut force = 0.0;
         let mut t = 0.0;
@@ -239,6 +239,7 @@ fn an_override_above_the_cap_is_refused_with_an_alarm() {
     let mut engine = Engine::new(c).unwrap();
     let _ = engine.handle(&Event::Start {
         time_s: 0.0,
+        protocol: hilbo_lab::engine::PROTOCOL,
         map_beside: false,
     });
     let out = engine.handle(&Event::Command {

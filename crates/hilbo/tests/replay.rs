@@ -172,3 +172,21 @@ fn adaptive_thresholds_replay_exactly() {
         "the same evaluations are replayed"
     );
 }
+
+/// A journal written by an earlier release (`tests/fixtures/README.md`)
+/// replays with the rules it was run with: every journaled decision is
+/// reproduced, though today's sessions count breaths differently.
+#[test]
+fn a_journal_from_an_earlier_release_replays_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let j = dir.path().join("old.sqlite");
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/journal-schema1.sqlite"),
+        &j,
+    )
+    .unwrap();
+    let r = json(&hilbo(&["replay", s(&j), "--json"]));
+    assert_eq!(r["reproduced"], true, "{}", r["first_mismatch"]);
+    assert_eq!(r["mismatches"], 0);
+    assert!(r["decisions_journaled"].as_u64().unwrap() > 100);
+}

@@ -37,6 +37,7 @@ fn drive(
         let ev = if i == 0 {
             Event::Start {
                 time_s: 0.0,
+                protocol: crate::engine::PROTOCOL,
                 map_beside: false,
             }
         } else if let Some(command) = command_at(i, &engine) {
@@ -189,6 +190,7 @@ fn slices_are_not_recomputed_per_breath_and_wait_for_a_live_event() {
     let mut m = SessionModel::new();
     let start = Event::Start {
         time_s: 0.0,
+        protocol: crate::engine::PROTOCOL,
         map_beside: false,
     };
     let a = engine.handle(&start);
@@ -350,6 +352,7 @@ fn loopback_needs_no_token_and_commands_are_vetted() {
     let mut engine = Engine::new(small().check().unwrap()).unwrap();
     let start = Event::Start {
         time_s: 0.0,
+        protocol: crate::engine::PROTOCOL,
         map_beside: false,
     };
     let actions = engine.handle(&start);

@@ -150,6 +150,12 @@ pub const REANCHOR_BREATHS: usize = 5;
 /// 2e-6 s).
 pub const MAX_CART_TIME_S: f64 = 1.0e10;
 
+/// The decision protocol of a new session (see [`Event::Start`]): 1 counts
+/// a breath for an evaluation only if it was measured wholly after its
+/// setting was sent. An engine replays a journal with the protocol it was
+/// written with, so an older journal resumes and replays exactly.
+pub const PROTOCOL: u32 = 1;
+
 /// Seconds of session time after which a MAP proposal computed beside the
 /// loop that has not arrived raises [`AlarmKind::ProposalLate`] (once per
 /// request). A proposal takes milliseconds to a second even at hundreds of
@@ -230,6 +236,14 @@ pub enum Event {
     Start {
         /// Session time (s).
         time_s: f64,
+        /// The engine's decision protocol the session was run with
+        /// ([`PROTOCOL`] for a new session). Journals written before this
+        /// field existed read as 0 and replay with the rules they were run
+        /// with: every accepted breath after an evaluation's start counts
+        /// for it (since protocol 1, only breaths measured wholly after the
+        /// setting was sent; see *Session clock*).
+        #[serde(default)]
+        protocol: u32,
         /// Whether the session's MAP proposals are computed beside the
         /// loop ([`Action::RequestMapProposal`], answered by
         /// [`Event::MapProposal`]) rather than inside [`Engine::handle`].
@@ -1007,6 +1021,8 @@ pub struct Engine {
     job: u64,
     pending_job: Option<u64>,
     background: Option<Proposal>,
+    /// The decision protocol (set by [`Event::Start`]).
+    protocol: u32,
     /// MAP proposals are computed beside the loop (set by [`Event::Start`]).
     map_beside: bool,
     /// Ignore `map_beside` (a what-if computes its own proposals).
@@ -1093,6 +1109,7 @@ impl Engine {
             job: 0,
             pending_job: None,
             background: None,
+            protocol: PROTOCOL,
             map_beside: false,
             inline_only: false,
             map_job: None,
@@ -1244,8 +1261,13 @@ impl Engine {
             }
         }
         match event {
-            Event::Start { time_s, map_beside } => {
+            Event::Start {
+                time_s,
+                protocol,
+                map_beside,
+            } => {
                 if self.phase == Phase::Idle {
+                    self.protocol = *protocol;
                     self.map_beside = *map_beside && !self.inline_only;
                     self.time_s = *time_s;
                     self.last_breath_s = *time_s;
@@ -1688,7 +1710,7 @@ impl Engine {
         // Only a breath measured wholly after the setting was sent counts
         // for it: not the breath that started the session, nor the one
         // during which a tick ended the break or a hold.
-        if !(time_s > cur.start_s && previous_s >= cur.start_s) {
+        if self.protocol >= 1 && !(time_s > cur.start_s && previous_s >= cur.start_s) {
             return;
         }
         let power = self.config.energy().power(vo2, vco2);

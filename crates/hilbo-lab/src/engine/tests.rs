@@ -31,6 +31,7 @@ fn drive_with(
     let mut engine = Engine::new(checked).unwrap();
     let mut events = vec![Event::Start {
         time_s: 0.0,
+        protocol: PROTOCOL,
         map_beside: beside,
     }];
     let mut actions = Vec::new();
@@ -160,6 +161,7 @@ fn while_a_map_proposal_is_awaited_breaths_are_not_attributed_and_a_late_one_ala
     let mut t = 0.0;
     let mut acts = engine.handle(&Event::Start {
         time_s: 0.0,
+        protocol: PROTOCOL,
         map_beside: true,
     });
     let mut next_tick = 5.0;
@@ -364,6 +366,7 @@ fn cart_silence_alarms_zeroes_and_restarts() {
     let mut engine = Engine::new(small().check().unwrap()).unwrap();
     engine.handle(&Event::Start {
         time_s: 0.0,
+        protocol: crate::engine::PROTOCOL,
         map_beside: false,
     });
     for k in 1..=4 {
@@ -424,6 +427,7 @@ fn pause_resume_and_override() {
     let mut engine = Engine::new(small().check().unwrap()).unwrap();
     engine.handle(&Event::Start {
         time_s: 0.0,
+        protocol: crate::engine::PROTOCOL,
         map_beside: false,
     });
     let a = engine.handle(&Event::Command {
@@ -512,7 +516,7 @@ mod props {
             let space = checked.space().clone();
             let mut engine = Engine::new(checked).unwrap();
             let mut t = 0.0;
-            let mut all = engine.handle(&Event::Start { time_s: 0.0, map_beside: false });
+            let mut all = engine.handle(&Event::Start { time_s: 0.0, protocol: crate::engine::PROTOCOL, map_beside: false });
             for (kind, dt, x) in script {
                 t += dt;
                 let ev = match kind {
@@ -828,6 +832,7 @@ fn the_first_breath_of_the_session_is_not_counted_for_the_first_setting() {
     // that breath was measured before the first setting was sent.
     let start = engine.handle(&Event::Start {
         time_s: 10.0,
+        protocol: crate::engine::PROTOCOL,
         map_beside: false,
     });
     assert!(start.iter().any(|a| matches!(
@@ -847,6 +852,7 @@ fn the_first_breath_of_the_session_is_not_counted_for_the_first_setting() {
     let mut v = Engine::new(small().check().unwrap()).unwrap();
     v.handle(&Event::Start {
         time_s: 0.0,
+        protocol: crate::engine::PROTOCOL,
         map_beside: false,
     });
     assert_eq!(decisions(&breathe(&mut v, 2.5, 1000.0, 850.0)).len(), 1);
@@ -857,6 +863,7 @@ fn the_break_ends_on_a_tick_and_the_breath_spanning_it_is_not_counted() {
     let mut engine = Engine::new(small().check().unwrap()).unwrap();
     engine.handle(&Event::Start {
         time_s: 0.0,
+        protocol: crate::engine::PROTOCOL,
         map_beside: false,
     });
     // Breaths every 2.5 s; ticks on the grid 1 + 5 k, each before the first
@@ -920,6 +927,7 @@ fn an_implausible_breath_moves_no_clock() {
     let mut engine = Engine::new(small().check().unwrap()).unwrap();
     engine.handle(&Event::Start {
         time_s: 10.0,
+        protocol: crate::engine::PROTOCOL,
         map_beside: false,
     });
     breathe(&mut engine, 10.0, 1000.0, 850.0);
@@ -963,6 +971,7 @@ fn five_agreeing_breaths_re_anchor_the_clock_and_one_never_does() {
     let mut engine = Engine::new(config.check().unwrap()).unwrap();
     engine.handle(&Event::Start {
         time_s: 0.0,
+        protocol: crate::engine::PROTOCOL,
         map_beside: false,
     });
     let mut t = 0.0;

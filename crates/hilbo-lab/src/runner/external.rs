@@ -569,6 +569,7 @@ impl State {
                             bg,
                             Event::Start {
                                 time_s,
+                                protocol: crate::engine::PROTOCOL,
                                 map_beside: true,
                             },
                             hooks,

@@ -85,6 +85,7 @@ pub fn run_virtual(
             first = false;
             Event::Start {
                 time_s: 0.0,
+                protocol: crate::engine::PROTOCOL,
                 map_beside: true,
             }
         } else if let Some(command) = hooks.poll_command() {
