@@ -799,6 +799,51 @@ fn partial_path(path: &Path) -> PathBuf {
 }
 
 /// Remove a half-built file and its log and index.
+/// Remove the temporary files of journals at `path` that earlier processes
+/// were killed while building (`partial_path`): those whose process is gone
+/// (on Linux, no `/proc/PID`; elsewhere, older than an hour). A journal is
+/// built in milliseconds, so a live process's file is never touched.
+fn remove_stale_partials(path: &Path) {
+    let Some(name) = path.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        return;
+    };
+    let prefix = format!(".{name}.partial-");
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return;
+    };
+    let proc_fs = Path::new("/proc/self").exists();
+    for entry in entries.flatten() {
+        let file = entry.file_name().to_string_lossy().into_owned();
+        let Some(rest) = file.strip_prefix(&prefix) else {
+            continue;
+        };
+        // `PID-TAG`, possibly followed by SQLite's `-wal` / `-shm`.
+        let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<u32>().ok()) else {
+            continue;
+        };
+        if pid == std::process::id() {
+            continue;
+        }
+        let gone = if proc_fs {
+            !Path::new("/proc").join(pid.to_string()).exists()
+        } else {
+            entry
+                .metadata()
+                .and_then(|m| m.modified())
+                .ok()
+                .and_then(|t| t.elapsed().ok())
+                .is_some_and(|age| age.as_secs() > 3600)
+        };
+        if gone {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+}
+
 fn remove_with_log(path: &Path) {
     let _ = std::fs::remove_file(path);
     let _ = std::fs::remove_file(wal_path(path));
@@ -881,6 +926,7 @@ impl Journal {
         // Build the journal under a temporary name and publish it whole: the
         // path never holds a journal without its header, whenever the
         // process dies.
+        remove_stale_partials(&path);
         let temp = partial_path(&path);
         match std::fs::OpenOptions::new()
             .write(true)
@@ -1020,7 +1066,9 @@ impl Journal {
         path: impl AsRef<Path>,
         options: JournalOptions,
     ) -> Result<Self, JournalError> {
-        Self::open_inner(path.as_ref(), Some(options))
+        let j = Self::open_inner(path.as_ref(), Some(options))?;
+        remove_stale_partials(path.as_ref());
+        Ok(j)
     }
 
     /// Open an existing journal for reading only (`hilbo export`, `hilbo

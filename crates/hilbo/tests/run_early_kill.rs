@@ -85,6 +85,9 @@ fn a_kill_in_the_first_100_ms_never_blocks_resume_or_a_fresh_run() {
         "50 kills at 1-100 ms: {resumed} resumed, {fresh} started afresh; {litter} temporary files left"
     );
     assert_eq!(resumed + fresh, 50);
+    // The temporary file of a killed creation is removed by the next
+    // creation or resume of the same journal (its process is gone).
+    assert_eq!(litter, 0, "temporary files left");
 }
 
 #[test]

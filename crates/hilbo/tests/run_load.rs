@@ -5,6 +5,7 @@
 //! ```sh
 //! cargo test --release -p hilbo --test run_load -- --ignored --nocapture
 //! HILBO_LOAD_RATE=2000 HILBO_LOAD_SECS=40 cargo test ... # the defaults
+//! HILBO_LOAD_EXTRA='min_breaths = 3\nmax_breaths = 8' cargo test ... # a GP of hundreds of points
 //! ```
 //!
 //! A loopback cart sends plausible breaths 2.5 s apart on its clock at
@@ -55,7 +56,17 @@ fn breaths_are_journaled_at_the_rate_they_arrive() {
     let rate = env_or("HILBO_LOAD_RATE", 2000.0).clamp(1.0, 20_000.0);
     let secs = env_or("HILBO_LOAD_SECS", 40.0).clamp(1.0, 600.0);
     let dir = tempfile::tempdir().unwrap();
-    write(dir.path(), "exp.toml", "seed = 4\nbudget_min = 600.0\n");
+    // HILBO_LOAD_EXTRA: more experiment TOML (e.g. short evaluations, so
+    // the GP grows to hundreds of points).
+    let extra = std::env::var("HILBO_LOAD_EXTRA").unwrap_or_default();
+    write(
+        dir.path(),
+        "exp.toml",
+        &format!(
+            "seed = 4\nbudget_min = 600.0\n{}\n",
+            extra.replace("\\n", "\n")
+        ),
+    );
     let mut run = spawn(
         dir.path(),
         &[
