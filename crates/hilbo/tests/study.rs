@@ -106,3 +106,60 @@ fn bad_arguments_are_refused() {
     let out = hilbo(&["study", "--subjects", "all", "--budgets", "-1"]);
     assert!(!out.status.success());
 }
+
+/// Replicates: replicate 0 is the member's own session, the others meet
+/// other breath noise, and a member's share is the mean of its replicates.
+#[test]
+fn replicates_average_within_a_member() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = write(dir.path(), "a.toml", &small_experiment(1, 1.0, ""));
+    let one = study(&["--subjects", "held-out", "--config", s(&a)]);
+    let three = study(&[
+        "--subjects",
+        "held-out",
+        "--config",
+        s(&a),
+        "--replicates",
+        "3",
+    ]);
+    assert_eq!(three["replicates"], 3);
+    let sessions = three["sessions"].as_array().unwrap();
+    assert_eq!(sessions.len(), 2 * 2 * 3);
+    for own in one["sessions"].as_array().unwrap() {
+        let same: Vec<&serde_json::Value> = sessions
+            .iter()
+            .filter(|t| t["subject"] == own["subject"] && t["budget_min"] == own["budget_min"])
+            .collect();
+        assert_eq!(same.len(), 3);
+        let r0 = same.iter().find(|t| t["replicate"] == 0).unwrap();
+        assert_eq!(r0["share"], own["share"], "replicate 0 is the member's own");
+        let mean = same
+            .iter()
+            .map(|t| t["share"].as_f64().unwrap())
+            .sum::<f64>()
+            / 3.0;
+        let cell = three["cells"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["budget_min"] == own["budget_min"])
+            .unwrap();
+        // The cell's mean is the mean of the members' replicate means.
+        let members: Vec<f64> = [1u64, 3]
+            .iter()
+            .map(|m| {
+                let v: Vec<f64> = sessions
+                    .iter()
+                    .filter(|t| t["subject"] == *m && t["budget_min"] == own["budget_min"])
+                    .map(|t| t["share"].as_f64().unwrap())
+                    .collect();
+                v.iter().sum::<f64>() / v.len() as f64
+            })
+            .collect();
+        let cell_mean = cell["share"]["mean"].as_f64().unwrap();
+        assert!((cell_mean - (members[0] + members[1]) / 2.0).abs() < 1e-12);
+        assert!(mean.is_finite());
+    }
+    let out = hilbo(&["study", "--subjects", "all", "--replicates", "0"]);
+    assert!(!out.status.success());
+}

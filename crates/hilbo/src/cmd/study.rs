@@ -75,6 +75,13 @@ pub struct Args {
     /// Only the first N members of the subset.
     #[arg(long)]
     limit: Option<usize>,
+    /// Sessions per member, configuration and budget, in 1..=20: replicate
+    /// `r > 0` gives the member other breath noise and another session seed
+    /// (replicate 0 is the member's own), and the member's share is the mean
+    /// over its replicates, so the paired differences between members carry
+    /// less of the breath noise.
+    #[arg(long, default_value_t = 1)]
+    replicates: usize,
     /// Bootstrap resamples.
     #[arg(long, default_value_t = DEFAULT_RESAMPLES)]
     resamples: usize,
@@ -176,6 +183,8 @@ pub struct SessionResult {
     pub config: String,
     /// Member index.
     pub subject: usize,
+    /// Replicate (0: the member's own seeds).
+    pub replicate: usize,
     /// Optimisation budget (min).
     pub budget_min: f64,
     /// The recommended setting.
@@ -194,6 +203,17 @@ pub struct SessionResult {
 
 fn on_bound(x: &[f64], space: &Space) -> bool {
     hilbo_sim::population::min_bound_distance(x, space) < 0.01
+}
+
+/// `member` with the seeds of replicate `r` (0: its own).
+fn replicate_of(member: &Member, r: usize) -> Member {
+    let mut m = member.clone();
+    if r > 0 {
+        let mix = (r as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        m.breath_seed ^= mix;
+        m.session_seed ^= mix.rotate_left(17);
+    }
+    m
 }
 
 fn stream_of(member: &Member) -> VirtualBreaths {
@@ -241,6 +261,7 @@ fn run_engine(
     Ok(SessionResult {
         config: label.to_string(),
         subject: member.index,
+        replicate: 0,
         budget_min: budget,
         on_bound: recommended.as_deref().is_some_and(|x| on_bound(x, space)),
         recommended,
@@ -316,6 +337,7 @@ fn run_earlier_studies(
     Ok(SessionResult {
         config: label.to_string(),
         subject: member.index,
+        replicate: 0,
         budget_min: budget,
         on_bound: recommended.as_deref().is_some_and(|x| on_bound(x, space)),
         recommended,
@@ -353,6 +375,9 @@ pub struct StudyReport {
     pub configs: Vec<String>,
     /// Budgets (min).
     pub budgets: Vec<f64>,
+    /// Sessions per member, configuration and budget (a member's share is
+    /// their mean).
+    pub replicates: usize,
     /// Per configuration and budget.
     pub cells: Vec<CellSummary>,
     /// Every session.
@@ -371,9 +396,14 @@ fn pp(v: f64) -> String {
 pub fn markdown(r: &StudyReport) -> String {
     let mut s = String::new();
     s.push_str(&format!(
-        "Share of the achievable reduction reached by the recommended setting, {} subjects ({}), mean / median [95 % bootstrap interval of the mean]\n\n",
+        "Share of the achievable reduction reached by the recommended setting, {} subjects ({}){}, mean / median [95 % bootstrap interval of the mean]\n\n",
         r.members.len(),
-        r.subjects
+        r.subjects,
+        if r.replicates > 1 {
+            format!(", each the mean of {} sessions", r.replicates)
+        } else {
+            String::new()
+        }
     ));
     s.push_str("| configuration |");
     for b in &r.budgets {
@@ -475,11 +505,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(n) = args.limit {
         members.truncate(n);
     }
+    if !(1..=20).contains(&args.replicates) {
+        bail!("--replicates must be in 1..=20");
+    }
     let mut jobs = Vec::new();
     for v in &variants {
         for m in &members {
             for b in &args.budgets {
-                jobs.push((v, *m, *b));
+                for r in 0..args.replicates {
+                    jobs.push((v, *m, *b, r));
+                }
             }
         }
     }
@@ -491,11 +526,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let quiet = args.json;
     let sessions: Vec<SessionResult> = pool.install(|| {
         jobs.par_iter()
-            .map(|(v, m, b)| {
+            .map(|(v, m, b, rep)| {
+                let m = &replicate_of(m, *rep);
                 let r = match &v.protocol {
                     Protocol::Engine(c) => run_engine(&v.label, c, m, *b, &space),
                     Protocol::EarlierStudies(c) => run_earlier_studies(&v.label, c, m, *b, &space),
-                };
+                }
+                .map(|mut s| {
+                    s.replicate = *rep;
+                    s
+                });
                 let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                 if !quiet && (n % 20 == 0 || n == total) {
                     eprintln!("hilbo study: {n}/{total} sessions");
@@ -524,14 +564,17 @@ fn summarise(
     variants: &[Variant],
     sessions: Vec<SessionResult>,
 ) -> StudyReport {
+    // A member's share: the mean over its replicates.
     let shares = |c: &str, b: f64| -> Vec<f64> {
         members
             .iter()
             .filter_map(|m| {
-                sessions
+                let mine: Vec<f64> = sessions
                     .iter()
-                    .find(|s| s.config == c && s.subject == m.index && s.budget_min == b)
+                    .filter(|s| s.config == c && s.subject == m.index && s.budget_min == b)
                     .map(|s| s.share)
+                    .collect();
+                (!mine.is_empty()).then(|| mine.iter().sum::<f64>() / mine.len() as f64)
             })
             .collect()
     };
@@ -572,6 +615,7 @@ fn summarise(
         members: members.iter().map(|m| m.index).collect(),
         configs: variants.iter().map(|v| v.label.clone()).collect(),
         budgets: args.budgets.clone(),
+        replicates: args.replicates,
         cells,
         sessions,
     }
