@@ -105,20 +105,6 @@ fn a_far_future_timestamp_in_a_file_ends_in_bounded_time() {
     );
 }
 
-/// The dashboard's address and token (if any) from its `dashboard: URL` line.
-fn dashboard(run: &mut Running) -> (String, Option<String>) {
-    let line = run
-        .wait_line("dashboard: http://", Duration::from_secs(60))
-        .expect("the dashboard prints its address");
-    let url = line.rsplit("http://").next().expect("a URL").trim();
-    let (host, rest) = url.split_once('/').unwrap_or((url, ""));
-    let token = rest
-        .split_once("token=")
-        .map(|(_, t)| t.split('&').next().unwrap_or_default().to_string());
-    let token = token.or_else(|| common::page_token(host));
-    (host.to_string(), token)
-}
-
 /// POST an operator command; the HTTP status.
 fn command(host: &str, token: Option<&str>, body: &str) -> u16 {
     let mut conn = TcpStream::connect(host).expect("the dashboard accepts");
@@ -162,7 +148,7 @@ fn a_far_future_timestamp_over_tcp_is_rejected_and_a_dashboard_stop_is_executed(
             "--json",
         ],
     );
-    let (host, token) = dashboard(&mut run);
+    let (host, token) = common::dashboard_address(&mut run);
     let addr = run.listen_addr();
     let mut conn = TcpStream::connect(addr).expect("the source accepts a bridge");
     let mut t = 10.0;

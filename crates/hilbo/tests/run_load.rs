@@ -84,16 +84,7 @@ fn breaths_are_journaled_at_the_rate_they_arrive() {
             "--json",
         ],
     );
-    let line = run
-        .wait_line("dashboard: http://", Duration::from_secs(60))
-        .expect("the dashboard address");
-    let url = line.rsplit("http://").next().unwrap().trim().to_string();
-    let (host, rest) = url.split_once('/').unwrap_or((&url, ""));
-    let host = host.to_string();
-    let token = rest
-        .split_once("token=")
-        .map(|(_, t)| t.split('&').next().unwrap_or_default().to_string());
-    let token = token.or_else(|| common::page_token(&host));
+    let (host, token) = common::dashboard_address(&mut run);
     let addr = run.listen_addr();
     let mut conn = TcpStream::connect(addr).expect("the source accepts");
     conn.set_nodelay(true).ok();

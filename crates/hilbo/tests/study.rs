@@ -133,11 +133,6 @@ fn replicates_average_within_a_member() {
         assert_eq!(same.len(), 3);
         let r0 = same.iter().find(|t| t["replicate"] == 0).unwrap();
         assert_eq!(r0["share"], own["share"], "replicate 0 is the member's own");
-        let mean = same
-            .iter()
-            .map(|t| t["share"].as_f64().unwrap())
-            .sum::<f64>()
-            / 3.0;
         let cell = three["cells"]
             .as_array()
             .unwrap()
@@ -158,7 +153,6 @@ fn replicates_average_within_a_member() {
             .collect();
         let cell_mean = cell["share"]["mean"].as_f64().unwrap();
         assert!((cell_mean - (members[0] + members[1]) / 2.0).abs() < 1e-12);
-        assert!(mean.is_finite());
     }
     let out = hilbo(&["study", "--subjects", "all", "--replicates", "0"]);
     assert!(!out.status.success());

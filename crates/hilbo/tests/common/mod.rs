@@ -150,8 +150,25 @@ pub fn hilbo_in(dir: &Path, args: &[&str]) -> Output {
         .expect("the hilbo binary runs")
 }
 
-/// The session token the dashboard page at `host` (`ip:port`) carries
-/// (a command needs it even on loopback).
+/// The dashboard's `ip:port` and session token, from the `dashboard: URL`
+/// line `run` prints: the token of the printed address, or (on loopback,
+/// where the address has none) the one the page carries; a command needs it
+/// either way.
+#[allow(dead_code)]
+pub fn dashboard_address(run: &mut Running) -> (String, Option<String>) {
+    let line = run
+        .wait_line("dashboard: http://", std::time::Duration::from_secs(60))
+        .expect("the dashboard prints its address");
+    let url = line.rsplit("http://").next().expect("a URL").trim();
+    let (host, rest) = url.split_once('/').unwrap_or((url, ""));
+    let token = rest
+        .split_once("token=")
+        .map(|(_, t)| t.split('&').next().unwrap_or_default().to_string())
+        .or_else(|| page_token(host));
+    (host.to_string(), token)
+}
+
+/// The session token the dashboard page at `host` (`ip:port`) carries.
 #[allow(dead_code)]
 pub fn page_token(host: &str) -> Option<String> {
     use std::io::{Read, Write};
