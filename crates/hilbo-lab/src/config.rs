@@ -3,7 +3,8 @@
 //! An [`ExperimentConfig`] is plain serde data with a default for every field
 //! (the thesis's subject trials, Chapter 4: the six force-profile parameters
 //! of Table 4.1, 8 exploration points, a 5-minute break, 40 minutes of
-//! optimisation, the Gittins rule with `T = 0.35`). [`ExperimentConfig::check`]
+//! optimisation, the Gittins rule with `T = 0.35`,
+//! [`hilbo_core::stopping::SESSION_SUCCESS_THRESHOLD`]). [`ExperimentConfig::check`]
 //! validates it once into a [`CheckedExperiment`] (the `ParamGuard` pattern):
 //! only the checked type builds an engine, and every error names the field,
 //! the value and the allowed range. Unknown fields are refused everywhere,
@@ -46,7 +47,7 @@ use hilbo_core::optimizer::{ModelOptions, OptimizerParams};
 use hilbo_core::space::{Parameter, Space};
 use hilbo_core::stopping::{
     CheckedRuleConfig, FixedConfig, GittinsConfig, OffsetConfig, RuleConfig, RuleKind,
-    StoppingError,
+    SESSION_OFFSET, SESSION_SUCCESS_THRESHOLD, StoppingError,
 };
 
 use crate::device::{DEFAULT_MAX_PEAK_FORCE_N, GuardError, SafetyGuard, default_space};
@@ -161,8 +162,9 @@ pub enum ExplorationSpec {
 pub struct StoppingSpec {
     /// `gittins` (default), `offset` or `fixed`.
     pub rule: RuleKind,
-    /// Gittins: the success threshold `T` in `[0, 1)` (default 0.35);
-    /// offset: `K` (default 0.25); ignored by `fixed`.
+    /// Gittins: the success threshold `T` in `[0, 1)` (default 0.35,
+    /// [`SESSION_SUCCESS_THRESHOLD`]); offset: `K` (default 0.25,
+    /// [`SESSION_OFFSET`]); ignored by `fixed`.
     pub threshold: Option<f64>,
     /// Replace the thresholds by per-step ones from the exploration traces
     /// (Algorithm 2) after the exploration phase.
@@ -539,13 +541,13 @@ impl ExperimentConfig {
                 max_measurements: n,
             }),
             RuleKind::Offset => {
-                let k = self.stopping.threshold.unwrap_or(0.25);
+                let k = self.stopping.threshold.unwrap_or(SESSION_OFFSET);
                 let mut c = OffsetConfig::new(n, k);
                 c.min_measurements = m;
                 RuleConfig::SigmaOffset(c)
             }
             RuleKind::Gittins => {
-                let t = self.stopping.threshold.unwrap_or(0.35);
+                let t = self.stopping.threshold.unwrap_or(SESSION_SUCCESS_THRESHOLD);
                 let mut c = GittinsConfig::new(n);
                 c.success_threshold = t;
                 c.min_measurements = m;
@@ -764,6 +766,11 @@ impl CheckedExperiment {
     /// The checked stopping rule (before any adaptation).
     pub fn rule(&self) -> &CheckedRuleConfig {
         &self.rule
+    }
+    /// Whether the thresholds are replaced by per-step ones from the
+    /// exploration traces after exploration (Algorithm 2).
+    pub fn adaptive(&self) -> bool {
+        self.raw.stopping.adaptive
     }
     /// The estimator's configuration (before any tuning).
     pub fn ukf(&self) -> &MetabolicUkfConfig {

@@ -52,6 +52,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use hilbo_core::stopping::StopReason;
+
 use crate::config::{ConfigError, ExperimentConfig};
 use crate::engine::{
     Action, CurrentEvaluation, DecisionRecord, Engine, EngineError, EvaluationRecord, Event, Phase,
@@ -134,9 +136,9 @@ pub struct ExportEvaluation {
     pub variance: Option<f64>,
     /// Last statistic of the stopping rule.
     pub statistic: Option<f64>,
-    /// Why it ended (`threshold`, `max_breaths`, `max_seconds`, `skipped`,
-    /// `budget`, `stopped`, `duration`).
-    pub reason: String,
+    /// Why it ended (written `threshold`, `max_breaths`, `max_seconds`,
+    /// `rule_error`, `skipped`, `budget`, `stopped`, `duration`).
+    pub reason: StopReason,
     /// Whether it was told to the optimiser.
     pub told: bool,
 }
@@ -154,7 +156,7 @@ impl From<&EvaluationRecord> for ExportEvaluation {
             mean: e.estimate.map(|x| x.mean()),
             variance: e.estimate.map(|x| x.variance()),
             statistic: e.statistic,
-            reason: e.reason.clone(),
+            reason: e.reason,
             told: e.told,
         }
     }
@@ -555,7 +557,7 @@ impl SessionExport {
                 num(e.mean),
                 num(e.variance),
                 num(e.statistic),
-                e.reason.clone(),
+                e.reason.to_string(),
                 e.told.to_string(),
             ]);
             r
@@ -721,7 +723,7 @@ impl SessionExport {
                     num(c.map(|c| c.sd)),
                     num(c.map(|c| c.lower95)),
                     num(c.map(|c| c.upper95)),
-                    v.reason.clone(),
+                    v.reason.map_or_else(String::new, |r| r.to_string()),
                 ]);
                 r
             });
@@ -857,10 +859,9 @@ pub fn validation_table(summary: &Summary) -> Option<String> {
             ci,
             v.breaths,
             (v.end_s - v.start_s) / 60.0,
-            if v.reason == "duration" || v.reason.is_empty() {
-                String::new()
-            } else {
-                format!(" (ended: {})", v.reason)
+            match v.reason {
+                None | Some(StopReason::Duration) => String::new(),
+                Some(r) => format!(" (ended: {r})"),
             }
         );
     }

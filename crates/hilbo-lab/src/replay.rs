@@ -80,8 +80,9 @@ pub enum ReplayError {
 }
 
 /// The other rule of a what-if. Unset fields keep the session's
-/// (`threshold` then takes the rule's default: 0.35 for Gittins, 0.25 for
-/// the offset).
+/// (`threshold` then takes a session's default:
+/// [`hilbo_core::stopping::SESSION_SUCCESS_THRESHOLD`] for Gittins,
+/// [`hilbo_core::stopping::SESSION_OFFSET`] for the offset).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WhatIf {
     /// The rule.
@@ -102,9 +103,9 @@ pub struct StopPoint {
     pub breaths: usize,
     /// Session time of the stop (s).
     pub time_s: f64,
-    /// Why (`threshold`, `max_breaths`, `max_seconds`, or the session's
-    /// `budget`, `skipped`, `stopped`).
-    pub reason: String,
+    /// Why: the rule's (`threshold`, `max_breaths`), `max_seconds`, or the
+    /// session's `budget`, `skipped`, `stopped`.
+    pub reason: StopReason,
     /// The estimate at the stop.
     pub estimate: Option<Estimate>,
     /// The rule's statistic at the stop.
@@ -290,7 +291,7 @@ fn replay_session(config: ExperimentConfig, events: &[Event]) -> Result<Session,
                         m.end = Some(StopPoint {
                             breaths: e.breaths,
                             time_s: e.end_s,
-                            reason: e.reason.clone(),
+                            reason: e.reason,
                             estimate: e.estimate,
                             statistic: last.map(|d| d.statistic),
                         });
@@ -373,26 +374,29 @@ fn run_rule(
                     Ok(dec) => {
                         let r = match dec.verdict {
                             Verdict::Continue => None,
-                            Verdict::Stop(StopReason::ThresholdCrossed) => Some("threshold"),
-                            Verdict::Stop(_) => Some("max_breaths"),
+                            Verdict::Stop(r) => Some(r),
                         };
                         (r, Some(dec.statistic).filter(|s| s.is_finite()))
                     }
                     // As the engine: a rule error ends the evaluation.
-                    Err(_) => (Some("rule_error"), None),
+                    Err(_) => (Some(StopReason::RuleError), None),
                 },
                 None => {
                     let n = rule.max_measurements();
-                    ((step >= n).then_some("max_breaths"), Some(step as f64))
+                    (
+                        (step >= n).then_some(StopReason::MaximumLength),
+                        Some(step as f64),
+                    )
                 }
             };
-            let reason = reason.or_else(|| (d.elapsed_s >= max_seconds).then_some("max_seconds"));
+            let reason = reason
+                .or_else(|| (d.elapsed_s >= max_seconds).then_some(StopReason::MaximumDuration));
             if let Some(r) = reason {
                 return Ok((
                     Some(StopPoint {
                         breaths: step,
                         time_s: d.time_s,
-                        reason: r.to_string(),
+                        reason: r,
                         estimate: Some(e),
                         statistic,
                     }),
@@ -476,14 +480,14 @@ pub fn replay_journal(
         let Some(end) = m.end.clone() else {
             continue; // still running at the journal's end
         };
-        let (stop, final_estimate) = run_rule(m, &mut *rule, &estimator, previous, max_seconds)?;
+        let (stop, final_estimate) = run_rule(m, &mut rule, &estimator, previous, max_seconds)?;
         if final_estimate.is_some() {
             previous = final_estimate;
         }
         let recorded: usize = m.segments.last().map_or(0, |s| s.len());
         // Ended by the budget, the operator or the session's end: a rule
         // that does not stop earlier runs until the same moment.
-        let external = matches!(end.reason.as_str(), "budget" | "skipped" | "stopped");
+        let external = end.reason.is_external();
         let (outcome, saved_s, extra) = match &stop {
             Some(s) if s.breaths == end.breaths && s.time_s.to_bits() == end.time_s.to_bits() => {
                 (Outcome::Same, Some(0.0), None)
@@ -646,7 +650,7 @@ mod tests {
                 }
                 (Some(s), Outcome::Same) => assert_eq!(s.breaths, e.session.breaths),
                 (None, Outcome::Censored) => assert!(e.extra_at_most_s.is_some()),
-                (None, Outcome::Same) => assert!(e.session.reason == "budget"),
+                (None, Outcome::Same) => assert!(e.session.reason == StopReason::Budget),
                 other => panic!("inconsistent {other:?}"),
             }
         }

@@ -95,7 +95,7 @@ use hilbo_core::mcmc::{McmcConfig, McmcError, compute_fully_bayesian};
 use hilbo_core::optimizer::{Optimizer, OptimizerError, OptimizerParams};
 use hilbo_core::stopping::{
     CheckedRuleConfig, ExplorationTraces, FixedConfig, GittinsCache, GittinsConfig, GittinsRule,
-    OffsetConfig, RuleConfig, RuleKind, StoppingError,
+    OffsetConfig, RuleConfig, RuleKind, StopReason, StoppingError, StoppingRule,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -522,15 +522,46 @@ impl SimulationConfig {
 }
 
 /// How an evaluation ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum EvaluationEnd {
-    /// The stopping rule stopped it before `N`.
-    Rule,
-    /// It ran the full `N` measurements.
-    Full,
-    /// The budget ran out first.
-    Budget,
+/// How an evaluation after exploration ended, named as the result files
+/// name it: `rule` ([`StopReason::ThresholdCrossed`], the rule stopped it
+/// before `N`), `full` ([`StopReason::MaximumLength`], it ran the full `N`)
+/// or `budget` ([`StopReason::Budget`], the budget ran out first).
+pub mod end_name {
+    use hilbo_core::stopping::StopReason;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    /// The result files' name of a reason.
+    pub fn name(reason: StopReason) -> &'static str {
+        match reason {
+            StopReason::ThresholdCrossed => "rule",
+            StopReason::MaximumLength => "full",
+            _ => "budget",
+        }
+    }
+
+    /// Write the name.
+    ///
+    /// # Errors
+    /// As the serializer's.
+    pub fn serialize<S: Serializer>(reason: &StopReason, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(name(*reason))
+    }
+
+    /// Read a name.
+    ///
+    /// # Errors
+    /// A name other than `rule`, `full` and `budget`.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<StopReason, D::Error> {
+        match String::deserialize(d)?.as_str() {
+            "rule" => Ok(StopReason::ThresholdCrossed),
+            "full" => Ok(StopReason::MaximumLength),
+            "budget" => Ok(StopReason::Budget),
+            other => Err(serde::de::Error::unknown_variant(
+                other,
+                &["rule", "full", "budget"],
+            )),
+        }
+    }
 }
 
 /// One evaluation after exploration.
@@ -540,8 +571,11 @@ pub struct EvaluationRecord {
     pub x: Vec<f64>,
     /// Its number of measurements.
     pub length: usize,
-    /// How it ended.
-    pub end: EvaluationEnd,
+    /// How it ended: [`StopReason::ThresholdCrossed`],
+    /// [`StopReason::MaximumLength`] or [`StopReason::Budget`] (see
+    /// [`end_name`]).
+    #[serde(with = "end_name")]
+    pub end: StopReason,
     /// The estimate told to the GP, `mu_t`.
     pub mean: f64,
     /// Its variance `sigma_t^2`.
@@ -742,11 +776,11 @@ pub fn run_trial(
             let budget_left = regret.len() + 1 < remaining;
             if decision.is_stop() || !budget_left {
                 let end = if step >= n {
-                    EvaluationEnd::Full
+                    StopReason::MaximumLength
                 } else if decision.is_stop() {
-                    EvaluationEnd::Rule
+                    StopReason::ThresholdCrossed
                 } else {
-                    EvaluationEnd::Budget
+                    StopReason::Budget
                 };
                 break (e, end);
             }
@@ -828,11 +862,7 @@ fn trial_rule(
         Threshold::Adaptive if p.rule != RuleKind::Fixed => {
             let traces = ExplorationTraces::new(means, variances)?;
             let adapted = config.rule.adapt(&traces, p.adaptive_window, cache)?;
-            let values = match adapted.to_config() {
-                RuleConfig::SigmaOffset(c) => threshold_values(&c.offset),
-                RuleConfig::Gittins(c) => c.index_threshold.as_ref().and_then(threshold_values),
-                _ => None,
-            };
+            let values = adapted.per_step_thresholds().map(<[f64]>::to_vec);
             (adapted, values)
         }
         _ => (config.rule.clone(), None),
@@ -1043,13 +1073,6 @@ pub fn trial_dump(
     })
 }
 
-fn threshold_values(spec: &hilbo_core::stopping::ThresholdSpec) -> Option<Vec<f64>> {
-    match spec {
-        hilbo_core::stopping::ThresholdSpec::PerStep(v) => Some(v.clone()),
-        hilbo_core::stopping::ThresholdSpec::Constant(_) => None,
-    }
-}
-
 /// Run trials `0..trials` of `config` under base seed `seed`, in order.
 ///
 /// # Errors
@@ -1074,11 +1097,7 @@ pub fn trial_csv(result: &TrialResult) -> String {
     for (i, e) in result.evaluations.iter().enumerate() {
         for step in 1..=e.length {
             let end = if step == e.length {
-                match e.end {
-                    EvaluationEnd::Rule => "rule",
-                    EvaluationEnd::Full => "full",
-                    EvaluationEnd::Budget => "budget",
-                }
+                end_name::name(e.end)
             } else {
                 ""
             };

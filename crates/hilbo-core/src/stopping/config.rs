@@ -8,9 +8,8 @@ use serde::{Deserialize, Serialize};
 
 use super::gittins::{DEFAULT_TOLERANCE, GittinsCache, GittinsParams, GittinsSpec, GittinsTable};
 use super::measures::SuccessThreshold;
-use super::rules::{FixedWindow, GittinsRule, SigmaOffset};
 use super::{
-    ExplorationTraces, StoppingError, StoppingRule, adaptive_gittins_thresholds,
+    ExplorationTraces, RULE_SUCCESS_THRESHOLD, StoppingError, adaptive_gittins_thresholds,
     adaptive_offset_thresholds,
 };
 
@@ -40,6 +39,22 @@ impl Schedule {
         match self {
             Schedule::Constant(v) => *v,
             Schedule::PerStep(v) => v[step.clamp(1, v.len()) - 1],
+        }
+    }
+
+    /// The constant value, if the schedule is one.
+    fn constant(&self) -> Option<f64> {
+        match self {
+            Schedule::Constant(v) => Some(*v),
+            Schedule::PerStep(_) => None,
+        }
+    }
+
+    /// The per-step values, if the schedule has them.
+    fn per_step(&self) -> Option<&[f64]> {
+        match self {
+            Schedule::Constant(_) => None,
+            Schedule::PerStep(v) => Some(v),
         }
     }
 
@@ -85,8 +100,8 @@ fn one() -> usize {
     1
 }
 
-fn half() -> f64 {
-    0.5
+fn rule_success_threshold() -> f64 {
+    RULE_SUCCESS_THRESHOLD
 }
 
 fn default_prior() -> f64 {
@@ -226,8 +241,8 @@ pub struct GittinsConfig {
     #[serde(default = "one")]
     pub min_measurements: usize,
     /// `T` in `[0, 1)`: a measurement is a success when `PI > T`. Default
-    /// 0.5; `T = 0` is the fixed window.
-    #[serde(default = "half")]
+    /// [`RULE_SUCCESS_THRESHOLD`] (0.5); `T = 0` is the fixed window.
+    #[serde(default = "rule_success_threshold")]
     pub success_threshold: f64,
     /// `V` given directly, constant or per step, in `[0, 1]`: continue while
     /// the index is above it. Excludes `min_successes`.
@@ -249,13 +264,13 @@ pub struct GittinsConfig {
 }
 
 impl GittinsConfig {
-    /// Settings with the defaults: `T = 0.5`, `s = floor(N / 2)`, uniform
-    /// prior, no minimum, tolerance `1e-6`.
+    /// Settings with the defaults: `T =` [`RULE_SUCCESS_THRESHOLD`],
+    /// `s = floor(N / 2)`, uniform prior, no minimum, tolerance `1e-6`.
     pub fn new(max_measurements: usize) -> Self {
         Self {
             max_measurements,
             min_measurements: 1,
-            success_threshold: 0.5,
+            success_threshold: RULE_SUCCESS_THRESHOLD,
             index_threshold: None,
             min_successes: None,
             alpha0: 1.0,
@@ -512,22 +527,39 @@ impl CheckedRuleConfig {
         }
     }
 
-    /// Build the rule. A Gittins rule takes its index table from `cache`
-    /// (computed there on first use, shared after).
-    ///
-    /// # Errors
-    /// For Gittins: [`StoppingError::Gittins`] when the table cannot be
-    /// computed, [`StoppingError::IndexThresholdTooHigh`] or
-    /// [`StoppingError::MinSuccessesTooHigh`] when `V` is too high.
-    pub fn build(
-        &self,
-        cache: &GittinsCache,
-    ) -> Result<Box<dyn StoppingRule + Send + Sync>, StoppingError> {
-        Ok(match self {
-            CheckedRuleConfig::Fixed(p) => Box::new(FixedWindow::new(p)),
-            CheckedRuleConfig::SigmaOffset(p) => Box::new(SigmaOffset::new(p)),
-            CheckedRuleConfig::Gittins(p) => Box::new(GittinsRule::new(p, cache)?),
-        })
+    /// No stop on the threshold before this many measurements (1 for the
+    /// fixed window, which never stops on one).
+    pub fn min_measurements(&self) -> usize {
+        match self {
+            CheckedRuleConfig::Fixed(_) => 1,
+            CheckedRuleConfig::SigmaOffset(p) => p.m,
+            CheckedRuleConfig::Gittins(p) => p.m,
+        }
+    }
+
+    /// The rule's constant threshold: Gittins `T` (a measurement is a
+    /// success when `PI > T`) or a constant offset `K`; `None` for the fixed
+    /// window and for per-step offsets.
+    pub fn threshold(&self) -> Option<f64> {
+        match self {
+            CheckedRuleConfig::Fixed(_) => None,
+            CheckedRuleConfig::SigmaOffset(p) => p.k.constant(),
+            CheckedRuleConfig::Gittins(p) => Some(p.t.value()),
+        }
+    }
+
+    /// The per-step thresholds in force, if any (offset `K_i` or Gittins
+    /// `V_i`; entry `i` applies after measurement `i + 1`), as after
+    /// [`adapt`](Self::adapt).
+    pub fn per_step_thresholds(&self) -> Option<&[f64]> {
+        match self {
+            CheckedRuleConfig::Fixed(_) => None,
+            CheckedRuleConfig::SigmaOffset(p) => p.k.per_step(),
+            CheckedRuleConfig::Gittins(p) => match &p.v {
+                IndexThreshold::Given(s) => s.per_step(),
+                IndexThreshold::MinSuccesses(_) => None,
+            },
+        }
     }
 
     /// The same rule with per-step thresholds from the exploration phase's

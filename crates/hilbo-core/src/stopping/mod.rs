@@ -49,8 +49,21 @@
 //!
 //! Rules are built from configs in two steps (an unchecked, serde-able
 //! [`RuleConfig`] -> [`RuleConfig::check`] -> [`CheckedRuleConfig`] ->
-//! [`CheckedRuleConfig::build`]), then driven by
-//! [`StoppingRule::decide`] after every measurement:
+//! [`CheckedRuleConfig::build`] -> [`Rule`], one cloneable enum of the three
+//! rules), then driven by [`StoppingRule::decide`] after every measurement.
+//! The checked config answers every question about the rule's settings
+//! ([`CheckedRuleConfig::threshold`],
+//! [`CheckedRuleConfig::per_step_thresholds`], ...), so nothing converts it
+//! back to the unchecked form to read one.
+//!
+//! Each default has one named home: [`SESSION_SUCCESS_THRESHOLD`] and
+//! [`SESSION_OFFSET`] are the thresholds of a live session whose config names
+//! a rule but no threshold (the experiment config, the what-if and the
+//! dashboard read them); [`RULE_SUCCESS_THRESHOLD`] is the `T` of a bare
+//! [`GittinsConfig`] (a rule written without one), a deliberately distinct
+//! choice: `PI > 0.5`, a success when the setting is more likely better than
+//! the incumbent than not.
+//!
 //!
 //! ```
 //! # use std::sync::Arc;
@@ -109,7 +122,21 @@ pub use gittins::{
 pub use measures::{
     SuccessThreshold, probability_of_improvement, standard_normal_cdf, standardized_difference,
 };
-pub use rules::{FixedWindow, GittinsRule, SigmaOffset};
+pub use rules::{FixedWindow, GittinsRule, Rule, SigmaOffset};
+
+/// The Gittins success threshold `T` of a live session whose config names no
+/// threshold (the experiment's `[stopping] threshold`, the what-if's
+/// `--threshold`).
+pub const SESSION_SUCCESS_THRESHOLD: f64 = 0.35;
+
+/// The sigma-offset `K` of a live session whose config names no threshold.
+pub const SESSION_OFFSET: f64 = 0.25;
+
+/// The success threshold `T` of a [`GittinsConfig`] that gives none: a
+/// success when the setting is more likely better than the incumbent than
+/// not (`PI > 0.5`). Distinct from [`SESSION_SUCCESS_THRESHOLD`] on purpose:
+/// a rule config is a rule on its own, not a session.
+pub const RULE_SUCCESS_THRESHOLD: f64 = 0.5;
 
 /// A stopping rule, consulted after every measurement of an evaluation.
 pub trait StoppingRule {
@@ -196,16 +223,77 @@ pub enum Verdict {
     Stop(StopReason),
 }
 
-/// Why an evaluation stopped.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
+/// Why an evaluation stopped: the one list of reasons shared by the rules,
+/// the session engine, its replay and the simulations.
+///
+/// A rule's [`Verdict::Stop`] is only ever
+/// [`ThresholdCrossed`](Self::ThresholdCrossed) or
+/// [`MaximumLength`](Self::MaximumLength); the other reasons end an
+/// evaluation from outside the rule. The serialised names (`threshold`,
+/// `max_breaths`, ...) are those journals have always stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[non_exhaustive]
 pub enum StopReason {
     /// The statistic crossed the threshold (and the minimum number of
     /// measurements was reached).
+    #[serde(rename = "threshold")]
     ThresholdCrossed,
     /// The evaluation reached its maximum length `N`.
+    #[serde(rename = "max_breaths")]
     MaximumLength,
+    /// The evaluation reached its maximum duration (a session's
+    /// `max_seconds`).
+    #[serde(rename = "max_seconds")]
+    MaximumDuration,
+    /// The rule could not decide (an error); the evaluation ends as it is.
+    #[serde(rename = "rule_error")]
+    RuleError,
+    /// The time or measurement budget ran out first.
+    #[serde(rename = "budget")]
+    Budget,
+    /// The operator skipped the setting.
+    #[serde(rename = "skipped")]
+    Skipped,
+    /// The operator stopped the session.
+    #[serde(rename = "stopped")]
+    Stopped,
+    /// A validation condition was measured for its full duration.
+    #[serde(rename = "duration")]
+    Duration,
+}
+
+impl StopReason {
+    /// The name journals, exports and reports use (`threshold`,
+    /// `max_breaths`, `max_seconds`, `rule_error`, `budget`, `skipped`,
+    /// `stopped`, `duration`).
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            StopReason::ThresholdCrossed => "threshold",
+            StopReason::MaximumLength => "max_breaths",
+            StopReason::MaximumDuration => "max_seconds",
+            StopReason::RuleError => "rule_error",
+            StopReason::Budget => "budget",
+            StopReason::Skipped => "skipped",
+            StopReason::Stopped => "stopped",
+            StopReason::Duration => "duration",
+        }
+    }
+
+    /// Whether the evaluation was ended from outside the measurement (the
+    /// budget or the operator), so a rule that does not stop earlier would
+    /// have run until the same moment.
+    pub fn is_external(&self) -> bool {
+        matches!(
+            self,
+            StopReason::Budget | StopReason::Skipped | StopReason::Stopped
+        )
+    }
+}
+
+impl std::fmt::Display for StopReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.as_str())
+    }
 }
 
 /// What a [`Decision`]'s statistic measures.

@@ -1,8 +1,42 @@
-//! The three rules: fixed window, sigma-offset (3.5), Gittins (3.6-3.9).
+//! The three rules and [`Rule`], the one cloneable enum of them that
+//! [`CheckedRuleConfig::build`] returns.
+//!
+//! Each rule sees, after measurement `t` of an evaluation of at most `N`,
+//! the estimate `N(mu_t, sigma_t^2)` of the current setting and the
+//! incumbent `N(mu*, sigma*^2)`, through their difference
+//!
+//! ```text
+//! x_t - x* ~ N(mu, sigma^2),   mu = mu_t - mu*,   sigma^2 = sigma_t^2 + sigma*^2      (3.4)
+//! ```
+//!
+//! - [`FixedWindow`]: always `N` measurements (the baseline).
+//! - [`SigmaOffset`], thesis 3.5: state `X_t = mu`, reward `r(x) = K sigma -
+//!   x` for continuing, `g(x) = 0` for stopping; the optimal rule stops at
+//!   the first `t` with `mu > K sigma`, computed as `z = mu / sigma > K_t`
+//!   ([`standardized_difference`]).
+//! - [`GittinsRule`], thesis 3.6-3.9: a measurement is a success when the
+//!   probability of improvement `PI = Phi((mu* - mu_t) / sigma)` (3.6)
+//!   exceeds `T`; the state is `X_t = (alpha_t + alpha0, beta_t + beta0)`
+//!   with the Beta-posterior transition and reward
+//!   `r(X_t) = (alpha_t + alpha0) / (alpha_t + alpha0 + beta_t + beta0)`
+//!   (3.7); the Gittins index `nu(X_t) = (1 - lambda) min_K {J_t(X_t) = K}`
+//!   at discount `lambda = 1 - 1/N` lies in `[0, 1]` (3.8, read from the
+//!   table of [`super::GittinsCache`]); the rule continues while
+//!   `nu(X_t) > V_t`, with `V` given or set from a minimum success count `s`
+//!   over the full window, `V = nu(alpha0 + s, beta0 + N - s)` (3.9).
+//!
+//! Every rule stops at `N` and never on the threshold before the minimum
+//! number of measurements `m`.
+//!
+//! # References
+//!
+//! - C. Liu (2018), *Bayesian Optimization of a Wearable Assistive Device
+//!   Using an Estimator Stopping Process*, sections 3.2-3.3, eq 3.4-3.9.
+//! - T. S. Ferguson (2006), *Optimal Stopping and Applications*, UCLA.
 
 use std::sync::Arc;
 
-use super::config::{FixedParams, GittinsRuleParams, OffsetParams, Schedule};
+use super::config::{CheckedRuleConfig, FixedParams, GittinsRuleParams, OffsetParams, Schedule};
 use super::gittins::{GittinsCache, GittinsTable};
 use super::measures::{SuccessThreshold, probability_of_improvement, standardized_difference};
 use super::{Decision, StatisticKind, StopReason, StoppingError, StoppingRule, Verdict};
@@ -270,6 +304,72 @@ impl StoppingRule for GittinsRule {
 
     fn max_measurements(&self) -> usize {
         self.n
+    }
+}
+
+/// One of the three rules, by value: cloneable (a session engine that holds
+/// one can be forked), and what [`CheckedRuleConfig::build`] returns.
+#[derive(Debug, Clone)]
+pub enum Rule {
+    /// Fixed window.
+    Fixed(FixedWindow),
+    /// Sigma-offset (3.5).
+    SigmaOffset(SigmaOffset),
+    /// Gittins index (3.6-3.9).
+    Gittins(GittinsRule),
+}
+
+impl Rule {
+    fn inner(&self) -> &dyn StoppingRule {
+        match self {
+            Rule::Fixed(r) => r,
+            Rule::SigmaOffset(r) => r,
+            Rule::Gittins(r) => r,
+        }
+    }
+
+    fn inner_mut(&mut self) -> &mut dyn StoppingRule {
+        match self {
+            Rule::Fixed(r) => r,
+            Rule::SigmaOffset(r) => r,
+            Rule::Gittins(r) => r,
+        }
+    }
+}
+
+impl StoppingRule for Rule {
+    fn start_evaluation(&mut self) {
+        self.inner_mut().start_evaluation();
+    }
+
+    fn decide(
+        &mut self,
+        step: usize,
+        current: &Estimate,
+        incumbent: &Estimate,
+    ) -> Result<Decision, StoppingError> {
+        self.inner_mut().decide(step, current, incumbent)
+    }
+
+    fn max_measurements(&self) -> usize {
+        self.inner().max_measurements()
+    }
+}
+
+impl CheckedRuleConfig {
+    /// Build the rule. A Gittins rule takes its index table from `cache`
+    /// (computed there on first use, shared after).
+    ///
+    /// # Errors
+    /// For Gittins: [`StoppingError::Gittins`] when the table cannot be
+    /// computed, [`StoppingError::IndexThresholdTooHigh`] or
+    /// [`StoppingError::MinSuccessesTooHigh`] when `V` is too high.
+    pub fn build(&self, cache: &GittinsCache) -> Result<Rule, StoppingError> {
+        Ok(match self {
+            CheckedRuleConfig::Fixed(p) => Rule::Fixed(FixedWindow::new(p)),
+            CheckedRuleConfig::SigmaOffset(p) => Rule::SigmaOffset(SigmaOffset::new(p)),
+            CheckedRuleConfig::Gittins(p) => Rule::Gittins(GittinsRule::new(p, cache)?),
+        })
     }
 }
 
@@ -642,7 +742,42 @@ mod tests {
     }
 
     #[test]
-    fn boxed_rules_from_config_run() {
+    fn the_checked_config_reads_its_thresholds() {
+        let c = OffsetConfig::new(3, 0.25);
+        let checked = RuleConfig::SigmaOffset(c).check().unwrap();
+        assert_eq!(checked.threshold(), Some(0.25));
+        assert_eq!(checked.per_step_thresholds(), None);
+        assert_eq!(checked.min_measurements(), 1);
+        let mut c = OffsetConfig::new(3, 0.0);
+        c.offset = ThresholdSpec::PerStep(vec![0.3, 0.2, 0.1]);
+        c.min_measurements = 2;
+        let checked = RuleConfig::SigmaOffset(c).check().unwrap();
+        assert_eq!(checked.threshold(), None);
+        assert_eq!(checked.per_step_thresholds(), Some(&[0.3, 0.2, 0.1][..]));
+        assert_eq!(checked.min_measurements(), 2);
+        let checked = RuleConfig::Gittins(GittinsConfig::new(4)).check().unwrap();
+        assert_eq!(
+            checked.threshold(),
+            Some(super::super::RULE_SUCCESS_THRESHOLD)
+        );
+        assert_eq!(checked.per_step_thresholds(), None);
+        let mut g = GittinsConfig::new(3);
+        g.index_threshold = Some(ThresholdSpec::PerStep(vec![0.5, 0.4, 0.3]));
+        let checked = RuleConfig::Gittins(g).check().unwrap();
+        assert_eq!(checked.per_step_thresholds(), Some(&[0.5, 0.4, 0.3][..]));
+        let fixed = RuleConfig::Fixed(FixedConfig {
+            max_measurements: 3,
+        })
+        .check()
+        .unwrap();
+        assert_eq!(
+            (fixed.threshold(), fixed.per_step_thresholds()),
+            (None, None)
+        );
+    }
+
+    #[test]
+    fn rules_from_config_run_and_fork() {
         let inc = est(0.0, 1.0);
         for text in [
             "rule = \"fixed\"\nmax_measurements = 6",
@@ -652,8 +787,10 @@ mod tests {
             let c: RuleConfig = toml::from_str(text).unwrap();
             let mut rule = c.check().unwrap().build(cache()).unwrap();
             assert_eq!(rule.max_measurements(), 6);
+            let mut fork = rule.clone();
             let ds = run(&mut rule, &[est(-0.1, 1.0); 6], &inc);
             assert_eq!(ds.len(), 6, "{text}");
+            assert_eq!(run(&mut fork, &[est(-0.1, 1.0); 6], &inc), ds);
         }
     }
 

@@ -343,23 +343,25 @@ impl SessionModel {
 }
 
 /// The rule in words: which statistic, its threshold, which way it stops.
-fn describe_rule(raw: &crate::config::ExperimentConfig) -> String {
+fn describe_rule(config: &crate::config::CheckedExperiment) -> String {
     use hilbo_core::stopping::RuleKind;
-    let adaptive = if raw.stopping.adaptive {
+    let adaptive = if config.adaptive() {
         ", per-step thresholds adapted after exploration (Algorithm 2)"
     } else {
         ""
     };
-    match raw.stopping.rule {
+    let rule = config.rule();
+    let threshold = rule
+        .threshold()
+        .map_or_else(|| "per step".to_string(), |t| t.to_string());
+    match rule.kind() {
         RuleKind::Gittins => format!(
-            "Gittins index, success threshold T = {}{adaptive}: continues while the index is above its threshold V",
-            raw.stopping.threshold.unwrap_or(0.35)
+            "Gittins index, success threshold T = {threshold}{adaptive}: continues while the index is above its threshold V"
         ),
         RuleKind::Offset => format!(
-            "sigma-offset, K = {}{adaptive}: stops when z = (mu_t - mu*) / sigma rises above K",
-            raw.stopping.threshold.unwrap_or(0.25)
+            "sigma-offset, K = {threshold}{adaptive}: stops when z = (mu_t - mu*) / sigma rises above K"
         ),
-        RuleKind::Fixed => format!("fixed window of {} breaths", raw.max_breaths),
+        RuleKind::Fixed => format!("fixed window of {} breaths", rule.max_measurements()),
     }
 }
 
@@ -368,8 +370,8 @@ fn session_info(engine: &Engine) -> SessionInfo {
     let raw = config.raw();
     SessionInfo {
         unit: config.energy().unit().to_string(),
-        rule_kind: raw.stopping.rule.name().to_string(),
-        rule: describe_rule(raw),
+        rule_kind: config.rule().kind().name().to_string(),
+        rule: describe_rule(config),
         parameters: config
             .space()
             .parameters()

@@ -206,7 +206,7 @@ fn slices_are_not_recomputed_per_breath_and_wait_for_a_live_event() {
         breaths: 0,
         estimate: None,
         statistic: None,
-        reason: "skipped".into(),
+        reason: hilbo_core::stopping::StopReason::Skipped,
         told: false,
     });
     let tick = Event::Tick { time_s: 1.0 };

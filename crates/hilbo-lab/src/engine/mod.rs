@@ -108,13 +108,14 @@ use hilbo_core::estimate::{
 };
 use hilbo_core::optimizer::{FitUpdate, Incumbent, Optimizer, OptimizerState, Proposal};
 use hilbo_core::stopping::{
-    CheckedRuleConfig, Decision, ExplorationTraces, FixedWindow, GittinsCache, GittinsRule,
-    RuleConfig, RuleKind, SigmaOffset, StopReason, StoppingError, StoppingRule, ThresholdSpec,
+    CheckedRuleConfig, ExplorationTraces, GittinsCache, Rule, RuleKind, StopReason, StoppingRule,
+    Verdict,
 };
 
 use crate::config::{CheckedExperiment, Condition};
 use crate::device::{DeviceCommand, ProfileParams};
 
+mod reason_or_empty;
 mod recommend;
 mod serde_nan;
 
@@ -494,9 +495,9 @@ pub struct EvaluationRecord {
     pub estimate: Option<Estimate>,
     /// Last statistic.
     pub statistic: Option<f64>,
-    /// Why it ended: `threshold`, `max_breaths`, `max_seconds`, `skipped`,
-    /// `budget`, `stopped`, `duration`.
-    pub reason: String,
+    /// Why it ended (written `threshold`, `max_breaths`, `max_seconds`,
+    /// `rule_error`, `skipped`, `budget`, `stopped`, `duration`).
+    pub reason: StopReason,
     /// Whether it was told to the optimiser.
     pub told: bool,
 }
@@ -525,10 +526,12 @@ pub struct ValidationResult {
     /// Accepted breaths used.
     #[serde(default)]
     pub breaths: usize,
-    /// `duration` when measured for the full duration; otherwise why it
-    /// ended (`stopped`, `skipped`).
-    #[serde(default)]
-    pub reason: String,
+    /// [`StopReason::Duration`] when measured for the full duration;
+    /// otherwise why it ended ([`StopReason::Stopped`],
+    /// [`StopReason::Skipped`]). `None` only in journals that predate the
+    /// field (written there as an empty string or not at all).
+    #[serde(default, with = "reason_or_empty")]
+    pub reason: Option<StopReason>,
     /// Its estimate (the UKF's steady-state cost at the end).
     pub estimate: Option<Estimate>,
     /// The same with a 95 % interval.
@@ -887,40 +890,13 @@ pub struct RuleView {
 
 impl RuleView {
     fn new(rule: &CheckedRuleConfig, adaptive: bool) -> Self {
-        let split = |t: &ThresholdSpec| match t {
-            ThresholdSpec::Constant(v) => (Some(*v), None),
-            ThresholdSpec::PerStep(v) => (None, Some(v.clone())),
-        };
-        let (kind, threshold, per_step, n, m) = match rule.to_config() {
-            RuleConfig::Fixed(c) => (RuleKind::Fixed, None, None, c.max_measurements, 1),
-            RuleConfig::SigmaOffset(c) => {
-                let (k, per) = split(&c.offset);
-                (
-                    RuleKind::Offset,
-                    k,
-                    per,
-                    c.max_measurements,
-                    c.min_measurements,
-                )
-            }
-            RuleConfig::Gittins(c) => {
-                let per = c.index_threshold.as_ref().and_then(|t| split(t).1);
-                (
-                    RuleKind::Gittins,
-                    Some(c.success_threshold),
-                    per,
-                    c.max_measurements,
-                    c.min_measurements,
-                )
-            }
-        };
         Self {
-            kind,
-            threshold,
-            per_step,
+            kind: rule.kind(),
+            threshold: rule.threshold(),
+            per_step: rule.per_step_thresholds().map(<[f64]>::to_vec),
             adaptive,
-            max_measurements: n,
-            min_measurements: m,
+            max_measurements: rule.max_measurements(),
+            min_measurements: rule.min_measurements(),
         }
     }
 }
@@ -943,60 +919,6 @@ pub enum EngineError {
     Model(#[from] crate::config::ConfigError),
 }
 
-/// One of the three stopping rules, by value (so the engine is `Clone`).
-#[derive(Debug, Clone)]
-pub(crate) enum AnyRule {
-    /// Fixed window.
-    Fixed(FixedWindow),
-    /// Sigma-offset.
-    Offset(SigmaOffset),
-    /// Gittins index.
-    Gittins(GittinsRule),
-}
-
-impl AnyRule {
-    /// Build the rule of `config` (a Gittins table from `cache`).
-    pub(crate) fn build(
-        config: &CheckedRuleConfig,
-        cache: &GittinsCache,
-    ) -> Result<Self, StoppingError> {
-        Ok(match config {
-            CheckedRuleConfig::Fixed(p) => AnyRule::Fixed(FixedWindow::new(p)),
-            CheckedRuleConfig::SigmaOffset(p) => AnyRule::Offset(SigmaOffset::new(p)),
-            CheckedRuleConfig::Gittins(p) => AnyRule::Gittins(GittinsRule::new(p, cache)?),
-        })
-    }
-
-    fn inner(&mut self) -> &mut dyn StoppingRule {
-        match self {
-            AnyRule::Fixed(r) => r,
-            AnyRule::Offset(r) => r,
-            AnyRule::Gittins(r) => r,
-        }
-    }
-}
-
-impl StoppingRule for AnyRule {
-    fn start_evaluation(&mut self) {
-        self.inner().start_evaluation();
-    }
-    fn decide(
-        &mut self,
-        step: usize,
-        current: &Estimate,
-        incumbent: &Estimate,
-    ) -> Result<Decision, StoppingError> {
-        self.inner().decide(step, current, incumbent)
-    }
-    fn max_measurements(&self) -> usize {
-        match self {
-            AnyRule::Fixed(r) => r.max_measurements(),
-            AnyRule::Offset(r) => r.max_measurements(),
-            AnyRule::Gittins(r) => r.max_measurements(),
-        }
-    }
-}
-
 /// The session engine. `Clone` copies the whole state (the Gittins table is
 /// shared), so a benchmark or a what-if can fork a session mid-evaluation.
 #[derive(Clone)]
@@ -1004,7 +926,7 @@ pub struct Engine {
     config: CheckedExperiment,
     cache: Arc<GittinsCache>,
     rule_config: CheckedRuleConfig,
-    rule: AnyRule,
+    rule: Rule,
     ukf: MetabolicUkf,
     filter: BreathFilter,
     optimizer: Optimizer,
@@ -1083,7 +1005,7 @@ impl Engine {
     pub fn new(config: CheckedExperiment) -> Result<Self, EngineError> {
         let cache = Arc::new(GittinsCache::new());
         let rule_config = config.rule().clone();
-        let rule = AnyRule::build(&rule_config, &cache)?;
+        let rule = rule_config.build(&cache)?;
         let ukf = MetabolicUkf::new(*config.ukf())?;
         let filter = BreathFilter::new(BreathFilterConfig::default())?;
         let params = crate::config::optimizer_params(config.raw())?;
@@ -1474,7 +1396,7 @@ impl Engine {
         let window = self.config.raw().stopping.adaptive_window;
         let adapted = ExplorationTraces::from_estimates(&rows)
             .and_then(|t| self.rule_config.adapt(&t, window, &self.cache))
-            .and_then(|c| AnyRule::build(&c, &self.cache).map(|r| (c, r)));
+            .and_then(|c| c.build(&self.cache).map(|r| (c, r)));
         match adapted {
             Ok((c, r)) => {
                 self.rule_config = c;
@@ -1737,22 +1659,23 @@ impl Engine {
                     Some(inc) => match self.rule.decide(step, &estimate, &inc) {
                         Ok(d) => {
                             let reason = match d.verdict {
-                                hilbo_core::stopping::Verdict::Continue => None,
-                                hilbo_core::stopping::Verdict::Stop(
-                                    StopReason::ThresholdCrossed,
-                                ) => Some("threshold"),
-                                hilbo_core::stopping::Verdict::Stop(_) => Some("max_breaths"),
+                                Verdict::Continue => None,
+                                Verdict::Stop(r) => Some(r),
                             };
                             (d.statistic, d.threshold, reason)
                         }
                         Err(e) => {
                             self.alarm(AlarmKind::EstimatorFailed, e.to_string(), out);
-                            (f64::NAN, f64::NAN, Some("rule_error"))
+                            (f64::NAN, f64::NAN, Some(StopReason::RuleError))
                         }
                     },
                     None => {
                         let n = self.rule.max_measurements();
-                        (step as f64, n as f64, (step >= n).then_some("max_breaths"))
+                        (
+                            step as f64,
+                            n as f64,
+                            (step >= n).then_some(StopReason::MaximumLength),
+                        )
                     }
                 }
             }
@@ -1764,15 +1687,20 @@ impl Engine {
                     .as_ref()
                     .map(|v| v.duration_s)
                     .unwrap_or(180.0);
-                (elapsed, d, (elapsed >= d).then_some("duration"))
+                (elapsed, d, (elapsed >= d).then_some(StopReason::Duration))
             }
             _ => {
                 let n = self.config.raw().max_breaths;
-                (step as f64, n as f64, (step >= n).then_some("max_breaths"))
+                (
+                    step as f64,
+                    n as f64,
+                    (step >= n).then_some(StopReason::MaximumLength),
+                )
             }
         };
-        let stop = stop
-            .or_else(|| (phase != Phase::Validation && elapsed >= max_s).then_some("max_seconds"));
+        let stop = stop.or_else(|| {
+            (phase != Phase::Validation && elapsed >= max_s).then_some(StopReason::MaximumDuration)
+        });
         if let Some(c) = self.current.as_mut() {
             c.powers.push((elapsed, power));
             c.estimates.push(estimate);
@@ -1805,7 +1733,7 @@ impl Engine {
 
     /// Finish the current evaluation; tell the optimiser when it has enough
     /// breaths.
-    fn finish_current(&mut self, reason: &str, out: &mut Vec<Action>) {
+    fn finish_current(&mut self, reason: StopReason, out: &mut Vec<Action>) {
         let Some(cur) = self.current.take() else {
             return;
         };
@@ -1837,7 +1765,7 @@ impl Engine {
                         start_s: cur.start_s,
                         end_s: self.time_s,
                         breaths: cur.estimates.len(),
-                        reason: reason.to_string(),
+                        reason: Some(reason),
                         estimate,
                         cost: estimate.map(CostInterval::from),
                     });
@@ -1854,7 +1782,7 @@ impl Engine {
             breaths: cur.estimates.len(),
             estimate,
             statistic: cur.statistics.last().map(|s| s.0).filter(|s| s.is_finite()),
-            reason: reason.to_string(),
+            reason,
             told,
         };
         self.evaluations.push(record.clone());
@@ -1886,7 +1814,7 @@ impl Engine {
     fn check_budget(&mut self, out: &mut Vec<Action>) {
         if self.phase == Phase::Optimisation && self.budget_over() {
             if self.current.is_some() {
-                self.finish_current("budget", out);
+                self.finish_current(StopReason::Budget, out);
             }
             self.end_optimisation(out);
         }
@@ -1942,7 +1870,7 @@ impl Engine {
 
     fn finish_session(&mut self, out: &mut Vec<Action>) {
         if self.current.is_some() {
-            self.finish_current("stopped", out);
+            self.finish_current(StopReason::Stopped, out);
         }
         if let Some(job) = self.pending_job.take() {
             out.push(Action::CancelBackgroundProposal { job });
@@ -2080,7 +2008,7 @@ impl Engine {
                 .as_ref()
                 .is_some_and(|c| c.held.is_none() && self.time_s - c.start_s >= d + silence)
             {
-                self.finish_current("duration", out);
+                self.finish_current(StopReason::Duration, out);
                 self.start_validation_condition(out);
             }
         }
@@ -2147,7 +2075,7 @@ impl Engine {
             }
             OperatorCommand::Skip => {
                 if self.current.is_some() {
-                    self.finish_current("skipped", out);
+                    self.finish_current(StopReason::Skipped, out);
                     self.advance(out);
                 }
             }
@@ -2214,7 +2142,7 @@ impl Engine {
             breaths_accepted: report.accepted,
             breaths_rejected: report.rejected_total() + self.clock_rejected,
             malformed: self.malformed,
-            rule: RuleView::new(&self.rule_config, self.config.raw().stopping.adaptive),
+            rule: RuleView::new(&self.rule_config, self.config.adaptive()),
         }
     }
 }

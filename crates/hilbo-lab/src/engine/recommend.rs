@@ -213,7 +213,7 @@ mod tests {
             breaths,
             estimate: Some(Estimate::new(mean, sd * sd).unwrap()),
             statistic: None,
-            reason: "threshold".into(),
+            reason: hilbo_core::stopping::StopReason::ThresholdCrossed,
             told: true,
         }
     }

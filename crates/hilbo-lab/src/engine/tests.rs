@@ -282,12 +282,12 @@ fn phases_in_order_and_summary() {
     assert!(
         explo
             .iter()
-            .all(|e| e.breaths == 12 || e.reason == "max_seconds")
+            .all(|e| e.breaths == 12 || e.reason == StopReason::MaximumDuration)
     );
     assert!(finished.iter().any(|e| e.phase == Phase::Optimisation));
     // Every optimisation evaluation has at least min_breaths unless ended by budget.
     for e in finished.iter().filter(|e| e.phase == Phase::Optimisation) {
-        assert!(e.breaths >= 3 || e.reason == "budget", "{e:?}");
+        assert!(e.breaths >= 3 || e.reason == StopReason::Budget, "{e:?}");
     }
     let s = engine.summary().unwrap();
     assert!(s.best_setting.is_some());
@@ -634,7 +634,7 @@ fn each_validation_condition_runs_its_duration() {
         let d = v.end_s - v.start_s;
         // Ends at the first breath at or after 60 s (breaths every 2-3 s).
         assert!((60.0..63.5).contains(&d), "{}: {d} s", v.label);
-        assert_eq!(v.reason, "duration");
+        assert_eq!(v.reason, Some(StopReason::Duration));
         assert!(v.breaths >= 15, "{}: {} breaths", v.label, v.breaths);
         let c = v.cost.unwrap();
         assert!(c.lower95 < c.mean && c.mean < c.upper95);
@@ -703,7 +703,7 @@ fn reductions_follow_the_delta_method() {
         start_s: 0.0,
         end_s: 0.0,
         breaths: 0,
-        reason: "duration".into(),
+        reason: Some(StopReason::Duration),
         estimate: Some(Estimate::new(mean, var).unwrap()),
         cost: None,
     };

@@ -75,7 +75,7 @@ fn print_report(r: &ReplayReport) {
             Some(w) => (
                 w.breaths.to_string(),
                 format!("{:.1}", w.time_s),
-                w.reason.clone(),
+                w.reason.to_string(),
             ),
             None if e.outcome == Outcome::Same => {
                 ("-".into(), "-".into(), format!("({})", e.session.reason))
