@@ -43,6 +43,7 @@ use serde::{Deserialize, Serialize};
 
 use hilbo_core::design::sobol;
 use hilbo_core::estimate::{EnergyEquation, EnergyPreset, MetabolicUkfConfig};
+use hilbo_core::mcmc::{McmcConfig, McmcParams};
 use hilbo_core::optimizer::{ModelOptions, OptimizerParams};
 use hilbo_core::space::{Parameter, Space};
 use hilbo_core::stopping::{
@@ -54,6 +55,10 @@ use crate::device::{DEFAULT_MAX_PEAK_FORCE_N, GuardError, SafetyGuard, default_s
 
 /// The largest `mcmc_samples` (hyperparameter samples of the MCMC chain).
 pub const MAX_MCMC_SAMPLES: usize = 256;
+
+/// The duration (s) of a validation condition when `[validation]` gives
+/// none.
+pub const DEFAULT_VALIDATION_DURATION_S: f64 = 180.0;
 
 /// Why an experiment configuration was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -241,7 +246,7 @@ impl Default for ValidationSpec {
                 ConditionSpec::Named("best".into()),
                 ConditionSpec::Named("zero".into()),
             ],
-            duration_s: 180.0,
+            duration_s: DEFAULT_VALIDATION_DURATION_S,
         }
     }
 }
@@ -422,6 +427,10 @@ fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<f64, ConfigError> {
 }
 
 /// A validated experiment; only this type builds an engine.
+///
+/// Every setting a session reads is a typed accessor here, read from the
+/// checked values; the configuration as written ([`raw`](Self::raw)) is kept
+/// only for the journal, which stores it.
 #[derive(Debug, Clone)]
 pub struct CheckedExperiment {
     raw: ExperimentConfig,
@@ -432,6 +441,9 @@ pub struct CheckedExperiment {
     ukf: MetabolicUkfConfig,
     energy: EnergyEquation,
     validation: Vec<Condition>,
+    validation_duration_s: f64,
+    optimizer: OptimizerParams,
+    mcmc_chain: McmcConfig,
 }
 
 /// A checked validation condition.
@@ -637,7 +649,21 @@ impl ExperimentConfig {
             0.05,
             10.0,
         )?;
-        optimizer_params(&self)?;
+        let optimizer = optimizer_params(&self)?;
+        let mcmc_chain = McmcParams {
+            samples: self.mcmc_samples,
+            burn_in: self.mcmc_burn_in,
+            seed: self.seed,
+            ..McmcParams::default()
+        }
+        .check()
+        .map_err(|e| {
+            bad(
+                "mcmc_samples / mcmc_burn_in",
+                self.mcmc_samples,
+                e.to_string(),
+            )
+        })?;
         let mut energy = EnergyEquation::preset(self.energy_equation);
         if let Some(kg) = self.body_mass_kg {
             in_range("body_mass_kg", kg, 20.0, 250.0)?;
@@ -676,6 +702,10 @@ impl ExperimentConfig {
                 });
             }
         }
+        let validation_duration_s = self
+            .validation
+            .as_ref()
+            .map_or(DEFAULT_VALIDATION_DURATION_S, |v| v.duration_s);
         Ok(CheckedExperiment {
             raw: self,
             space,
@@ -685,6 +715,9 @@ impl ExperimentConfig {
             ukf,
             energy,
             validation,
+            validation_duration_s,
+            optimizer,
+            mcmc_chain,
         })
     }
 }
@@ -771,6 +804,78 @@ impl CheckedExperiment {
     /// exploration traces after exploration (Algorithm 2).
     pub fn adaptive(&self) -> bool {
         self.raw.stopping.adaptive
+    }
+    /// Window `W` of the adaptive thresholds (Algorithm 2).
+    pub fn adaptive_window(&self) -> usize {
+        self.raw.stopping.adaptive_window
+    }
+    /// The session's seed: the exploration design, the optimiser (folded to
+    /// 32 bits by [`fold_seed`]), the MCMC chain, the validation order and
+    /// the virtual subject.
+    pub fn seed(&self) -> u64 {
+        self.raw.seed
+    }
+    /// Maximum breaths per evaluation `N` (the rule's maximum length).
+    pub fn max_breaths(&self) -> usize {
+        self.rule.max_measurements()
+    }
+    /// Breaths before a stop is allowed, and the fewest an evaluation needs
+    /// to be told to the optimiser.
+    pub fn min_breaths(&self) -> usize {
+        self.raw.min_breaths
+    }
+    /// Maximum seconds per evaluation.
+    pub fn max_seconds(&self) -> f64 {
+        self.raw.max_seconds
+    }
+    /// The optimisation time budget (s of session time).
+    pub fn budget_s(&self) -> f64 {
+        self.raw.budget_min * 60.0
+    }
+    /// The break after exploration (s).
+    pub fn break_s(&self) -> f64 {
+        self.raw.break_min * 60.0
+    }
+    /// Seconds without a breath before the cart counts as silent.
+    pub fn silence_s(&self) -> f64 {
+        self.raw.silence_s
+    }
+    /// The largest forward jump (s) of the cart's clock a breath may make.
+    pub fn max_breath_gap_s(&self) -> f64 {
+        self.raw.max_breath_gap_s
+    }
+    /// Whether the estimator's noise is tuned to the exploration evaluations.
+    pub fn tune_estimator(&self) -> bool {
+        self.raw.estimator.tune
+    }
+    /// Whether every optimisation evaluation asks for an MCMC proposal.
+    pub fn mcmc(&self) -> bool {
+        self.raw.mcmc
+    }
+    /// Modelled compute time of the MCMC proposal (session seconds).
+    pub fn mcmc_compute_s(&self) -> f64 {
+        self.raw.mcmc_compute_s
+    }
+    /// The checked MCMC chain: `mcmc_samples`, `mcmc_burn_in`, the other
+    /// settings of [`McmcParams::default`], seeded from the session's seed.
+    pub fn mcmc_chain(&self) -> &McmcConfig {
+        &self.mcmc_chain
+    }
+    /// The optimiser's settings (seed and `[model]`), checked.
+    pub fn optimizer_params(&self) -> &OptimizerParams {
+        &self.optimizer
+    }
+    /// How the final recommendation is chosen.
+    pub fn recommendation(&self) -> &RecommendationSpec {
+        &self.raw.recommendation
+    }
+    /// The baseline setting for the reported reduction, if configured.
+    pub fn baseline(&self) -> Option<&[f64]> {
+        self.raw.baseline.as_deref()
+    }
+    /// Duration (s) of each validation condition.
+    pub fn validation_duration_s(&self) -> f64 {
+        self.validation_duration_s
     }
     /// The estimator's configuration (before any tuning).
     pub fn ukf(&self) -> &MetabolicUkfConfig {

@@ -59,19 +59,7 @@ impl McmcProposer {
     /// (checked with the experiment), the other settings of
     /// [`McmcParams::default`] (thinning 2), seeded from its seed.
     pub fn from_experiment(experiment: &CheckedExperiment) -> Self {
-        let raw = experiment.raw();
-        let params = McmcParams {
-            samples: raw.mcmc_samples,
-            burn_in: raw.mcmc_burn_in,
-            seed: raw.seed,
-            ..McmcParams::default()
-        };
-        // A checked experiment has samples >= 1, and the other settings
-        // are the defaults, which are valid.
-        let config = params
-            .check()
-            .unwrap_or_else(|_| McmcConfig::default().with_seed(raw.seed));
-        Self::new(config)
+        Self::new(experiment.mcmc_chain().clone())
     }
 
     /// The chain settings.

@@ -367,7 +367,6 @@ fn describe_rule(config: &crate::config::CheckedExperiment) -> String {
 
 fn session_info(engine: &Engine) -> SessionInfo {
     let config = engine.config();
-    let raw = config.raw();
     SessionInfo {
         unit: config.energy().unit().to_string(),
         rule_kind: config.rule().kind().name().to_string(),
@@ -383,9 +382,9 @@ fn session_info(engine: &Engine) -> SessionInfo {
                 upper: p.upper(),
             })
             .collect(),
-        max_breaths: raw.max_breaths,
-        min_breaths: raw.min_breaths,
+        max_breaths: config.max_breaths(),
+        min_breaths: config.min_breaths(),
         max_peak_force_n: config.guard().max_peak_force_n(),
-        seed: raw.seed,
+        seed: config.seed(),
     }
 }

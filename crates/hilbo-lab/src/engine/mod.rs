@@ -1008,7 +1008,7 @@ impl Engine {
         let rule = rule_config.build(&cache)?;
         let ukf = MetabolicUkf::new(*config.ukf())?;
         let filter = BreathFilter::new(BreathFilterConfig::default())?;
-        let params = crate::config::optimizer_params(config.raw())?;
+        let params = config.optimizer_params().clone();
         let optimizer = Optimizer::new(config.search_space().clone(), params.check()?);
         Ok(Self {
             config,
@@ -1108,7 +1108,7 @@ impl Engine {
         if self.phase == Phase::Idle {
             return ClockClass::Filter;
         }
-        let gap = self.config.raw().max_breath_gap_s;
+        let gap = self.config.max_breath_gap_s();
         let jump = t - self.time_s;
         if jump <= gap {
             return ClockClass::Filter;
@@ -1168,7 +1168,7 @@ impl Engine {
     }
 
     fn budget_s(&self) -> f64 {
-        self.config.raw().budget_min * 60.0
+        self.config.budget_s()
     }
 
     /// Handle one event.
@@ -1345,10 +1345,10 @@ impl Engine {
     }
 
     fn end_exploration(&mut self, out: &mut Vec<Action>) {
-        if self.config.raw().estimator.tune {
+        if self.config.tune_estimator() {
             self.tune_estimator();
         }
-        if self.config.raw().stopping.adaptive {
+        if self.config.adaptive() {
             self.adapt_rule(out);
         }
         self.current = None;
@@ -1356,9 +1356,9 @@ impl Engine {
         out.push(Action::SetDevice {
             command: DeviceCommand::ZeroAssistance,
         });
-        self.break_end_s = self.time_s + self.config.raw().break_min * 60.0;
+        self.break_end_s = self.time_s + self.config.break_s();
         self.choose_next(out);
-        if self.config.raw().break_min <= 0.0 {
+        if self.config.break_s() <= 0.0 {
             self.start_optimisation(out);
         }
     }
@@ -1393,7 +1393,7 @@ impl Engine {
                 e
             })
             .collect();
-        let window = self.config.raw().stopping.adaptive_window;
+        let window = self.config.adaptive_window();
         let adapted = ExplorationTraces::from_estimates(&rows)
             .and_then(|t| self.rule_config.adapt(&t, window, &self.cache))
             .and_then(|c| c.build(&self.cache).map(|r| (c, r)));
@@ -1441,7 +1441,7 @@ impl Engine {
         };
         self.incumbent = self.optimizer.incumbent().ok();
         self.begin(Phase::Optimisation, Some(x), proposer, out);
-        if self.config.raw().mcmc {
+        if self.config.mcmc() {
             self.job += 1;
             self.pending_job = Some(self.job);
             self.background = None;
@@ -1651,7 +1651,7 @@ impl Engine {
         let step = cur.estimates.len() + 1;
         let index = cur.index;
         let phase = self.phase;
-        let max_s = self.config.raw().max_seconds;
+        let max_s = self.config.max_seconds();
         let (statistic, threshold, stop) = match phase {
             Phase::Optimisation => {
                 let incumbent = self.incumbent.as_ref().map(|i| i.estimate);
@@ -1680,17 +1680,11 @@ impl Engine {
                 }
             }
             Phase::Validation => {
-                let d = self
-                    .config
-                    .raw()
-                    .validation
-                    .as_ref()
-                    .map(|v| v.duration_s)
-                    .unwrap_or(180.0);
+                let d = self.config.validation_duration_s();
                 (elapsed, d, (elapsed >= d).then_some(StopReason::Duration))
             }
             _ => {
-                let n = self.config.raw().max_breaths;
+                let n = self.config.max_breaths();
                 (
                     step as f64,
                     n as f64,
@@ -1738,7 +1732,7 @@ impl Engine {
             return;
         };
         let estimate = cur.estimates.last().copied();
-        let min = self.config.raw().min_breaths;
+        let min = self.config.min_breaths();
         let mut told = false;
         if let (Some(e), Some(x)) = (estimate, cur.setting.as_ref()) {
             if cur.phase != Phase::Validation && cur.estimates.len() >= min {
@@ -1833,7 +1827,7 @@ impl Engine {
             return self.finish_session(out);
         }
         let mut order: Vec<usize> = (0..self.config.validation().len()).collect();
-        let mut rng = ChaCha8Rng::seed_from_u64(self.config.raw().seed ^ 0x5641_4c49);
+        let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed() ^ 0x5641_4c49);
         order.shuffle(&mut rng);
         self.validation_order = order;
         self.validation_next = 0;
@@ -1892,7 +1886,7 @@ impl Engine {
         recommend(
             &mut self.optimizer,
             &self.evaluations,
-            &self.config.raw().recommendation,
+            self.config.recommendation(),
             self.config.energy().unit(),
         )
     }
@@ -1901,9 +1895,8 @@ impl Engine {
         let recommendation = self.recommendation();
         let baseline_setting = self
             .config
-            .raw()
-            .baseline
-            .clone()
+            .baseline()
+            .map(<[f64]>::to_vec)
             .or_else(|| self.config.exploration().first().cloned());
         let baseline_cost = baseline_setting
             .as_ref()
@@ -1919,7 +1912,7 @@ impl Engine {
             .filter(|e| e.phase == Phase::Optimisation)
             .collect();
         let optimisation_breaths: usize = opt.iter().map(|e| e.breaths).sum();
-        let fixed = optimisation_breaths as f64 / self.config.raw().max_breaths as f64;
+        let fixed = optimisation_breaths as f64 / self.config.max_breaths() as f64;
         let report = self.filter.report();
         Summary {
             best_setting: recommendation.as_ref().map(|r| r.chosen.setting.clone()),
@@ -1971,7 +1964,7 @@ impl Engine {
             self.phase,
             Phase::Exploration | Phase::Optimisation | Phase::Validation
         );
-        let silence = self.config.raw().silence_s;
+        let silence = self.config.silence_s();
         let since = self
             .current
             .as_ref()
@@ -1996,13 +1989,7 @@ impl Engine {
         }
         if self.phase == Phase::Validation {
             // A validation condition also ends on time without breaths.
-            let d = self
-                .config
-                .raw()
-                .validation
-                .as_ref()
-                .map(|v| v.duration_s)
-                .unwrap_or(180.0);
+            let d = self.config.validation_duration_s();
             if self
                 .current
                 .as_ref()

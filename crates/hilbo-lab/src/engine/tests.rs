@@ -1050,6 +1050,6 @@ fn max_breath_gap_s_is_checked() {
         assert!(e.to_string().contains("max_breath_gap_s"), "{e}");
     }
     let c = ExperimentConfig::from_toml("max_breath_gap_s = 120.0").unwrap();
-    assert_eq!(c.check().unwrap().raw().max_breath_gap_s, 120.0);
+    assert_eq!(c.check().unwrap().max_breath_gap_s(), 120.0);
     assert_eq!(ExperimentConfig::default().max_breath_gap_s, 60.0);
 }

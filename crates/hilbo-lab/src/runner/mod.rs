@@ -269,7 +269,7 @@ impl Loop {
         journal: Option<Journal>,
         background: bool,
     ) -> Self {
-        let mcmc_compute_s = engine.config().raw().mcmc_compute_s;
+        let mcmc_compute_s = engine.config().mcmc_compute_s();
         Self {
             engine,
             stream,

@@ -40,7 +40,7 @@ pub fn run_virtual(
     let stream = match &options.subject {
         Some(stream) => stream.clone(),
         None => {
-            let mut vc = VirtualConfig::new(checked.raw().seed);
+            let mut vc = VirtualConfig::new(checked.seed());
             vc.tau_s = 42.0;
             VirtualBreaths::new(vc, checked.space())
                 .map_err(|e| RunError::Subject(e.to_string()))?

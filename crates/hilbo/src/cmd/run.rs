@@ -283,8 +283,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let plan = plan(&args)?;
     let checked = plan.config.clone().check()?;
     let mut mcmc = checked
-        .raw()
-        .mcmc
+        .mcmc()
         .then(|| McmcProposer::from_experiment(&checked));
     let proposer = mcmc.as_mut().map(|p| p as &mut dyn BackgroundProposer);
     let options = RunOptions {
@@ -310,7 +309,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "hilbo run: {who}, device {}, speed {}, MCMC {}, journal {}",
             args.device,
             plan.speed_text,
-            if checked.raw().mcmc { "on" } else { "off" },
+            if checked.mcmc() { "on" } else { "off" },
             plan.journal.display()
         );
     }
