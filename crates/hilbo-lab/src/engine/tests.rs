@@ -1,4 +1,15 @@
+//! The engine's tests, driving the whole state machine through events. One
+//! file of about a thousand lines: the tests share the small experiments and
+//! the virtual-subject drivers defined at its top.
+
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+
+use hilbo_core::stopping::StopReason;
+
 use super::*;
+use crate::config::Condition;
 use crate::config::{ExperimentConfig, ExplorationSpec};
 use crate::virtual_source::{VirtualBreaths, VirtualConfig};
 
