@@ -1,3 +1,5 @@
+use serde::Deserialize;
+
 use super::*;
 use serde_json::{Value, json};
 
