@@ -35,6 +35,10 @@
 //! The documented example is `examples/experiment.toml` at the repository
 //! root.
 //!
+//! The file is about 900 lines of code and 300 of tests: the raw config, its
+//! one check and the checked type's accessors are kept together so that a
+//! field, its range and its reader are read in one place.
+//!
 //! # References
 //! - C. Liu (2018), *Bayesian Optimization of a Wearable Assistive Device
 //!   Using an Estimator Stopping Process*, Chapter 4 and Table 4.1.

@@ -1,6 +1,10 @@
 //! The time-budgeted simulation of the estimator stopping loop (thesis 3.5,
 //! Appendix D).
 //!
+//! The file is about 1,100 lines of code and 330 of tests: the simulation's
+//! config, the loop and the trial dumps written for other implementations of
+//! the loop share the trial's inputs and rule table, so they stay together.
+//!
 //! One *trial* of one configuration runs Bayesian optimisation on a benchmark
 //! function `f` (Table 3.2) whose measurements are noisy:
 //!
