@@ -49,6 +49,12 @@ use crate::linalg::JitterPolicy;
 use crate::prior::{HyperPriors, LengthscalePrior, Prior};
 use crate::space::{Space, SpaceError};
 
+/// Observed points (and half as many quasi-random points) that start the
+/// local searches of [`Optimizer::lowest_bound`].
+pub const LOWEST_BOUND_STARTS: usize = 6;
+/// Quasi-random points scored by [`Optimizer::lowest_bound`].
+pub const LOWEST_BOUND_CANDIDATES: usize = 1024;
+
 /// Why the optimiser could not do what was asked.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -783,6 +789,82 @@ impl Optimizer {
         })
     }
 
+    /// The setting of lowest `mu(x) + kappa sigma(x)` anywhere in the space
+    /// (not only at observed points), with the posterior there.
+    ///
+    /// The posterior mean pools every noisy evaluation near a setting, so
+    /// its minimiser can be better than any single evaluated setting; the
+    /// penalty `kappa >= 0` keeps it where the model is sure (`kappa = 0`:
+    /// the posterior-mean minimiser). Bounded L-BFGS on the unit cube from
+    /// the [`LOWEST_BOUND_STARTS`] observed points of lowest score and the
+    /// best of [`LOWEST_BOUND_CANDIDATES`] seeded Sobol points; the result is
+    /// never worse than the best observed point's score.
+    ///
+    /// # Errors
+    /// [`OptimizerError::NoData`], [`OptimizerError::BadConfig`] for a
+    /// negative or non-finite `kappa`, or a model error.
+    pub fn lowest_bound(&mut self, kappa: f64) -> Result<(Vec<f64>, Estimate), OptimizerError> {
+        if !(kappa.is_finite() && kappa >= 0.0) {
+            return Err(OptimizerError::BadConfig {
+                field: "kappa",
+                value: kappa.to_string(),
+                allowed: "finite and >= 0",
+            });
+        }
+        let seed = self.config.params.seed;
+        let dim = self.space.dim();
+        let unit_x = self.unit_x.clone();
+        let gp = self.model()?;
+        let score = |p: &Prediction| p.mean + kappa * p.variance.max(0.0).sqrt();
+        let mut starts: Vec<(f64, Vec<f64>)> = Vec::with_capacity(unit_x.len() + 4);
+        for u in &unit_x {
+            starts.push((score(&gp.predict(u)?), u.clone()));
+        }
+        starts.sort_by(|a, b| a.0.total_cmp(&b.0));
+        starts.truncate(LOWEST_BOUND_STARTS);
+        let mut random: Vec<(f64, Vec<f64>)> = Vec::new();
+        for u in crate::design::sobol(LOWEST_BOUND_CANDIDATES, dim, seed ^ 0x4c42) {
+            random.push((score(&gp.predict(&u)?), u));
+        }
+        random.sort_by(|a, b| a.0.total_cmp(&b.0));
+        starts.extend(random.into_iter().take(LOWEST_BOUND_STARTS / 2));
+        let (lower, upper) = (vec![0.0; dim], vec![1.0; dim]);
+        let mut best = starts[0].clone();
+        let (mut dm, mut dv) = (vec![0.0; dim], vec![0.0; dim]);
+        for (_, u0) in &starts {
+            let objective = |u: &[f64], g: &mut [f64]| -> f64 {
+                match gp.predict_with_grad(u, &mut dm, &mut dv) {
+                    Ok(p) => {
+                        let sd = p.variance.max(0.0).sqrt();
+                        for k in 0..g.len() {
+                            g[k] = dm[k]
+                                + if sd > 1e-12 {
+                                    kappa * dv[k] / (2.0 * sd)
+                                } else {
+                                    0.0
+                                };
+                        }
+                        p.mean + kappa * sd
+                    }
+                    Err(_) => f64::NAN,
+                }
+            };
+            if let Ok(m) = crate::optim::minimize_box(
+                objective,
+                u0,
+                &lower,
+                &upper,
+                &crate::optim::LbfgsbConfig::default(),
+            ) {
+                if m.value < best.0 {
+                    best = (m.value, m.x);
+                }
+            }
+        }
+        let p = gp.predict(&best.1)?;
+        Ok((self.space.from_unit(&best.1)?, estimate_from(p)?))
+    }
+
     /// The current hyperparameter fit.
     pub fn fit_update(&self) -> FitUpdate {
         FitUpdate {
@@ -902,6 +984,52 @@ mod tests {
                 .unwrap();
         }
         opt
+    }
+
+    /// The posterior-mean minimiser of a smooth bowl sampled away from its
+    /// minimum lies near the true minimum, below every observed point's
+    /// posterior mean; with a penalty the score is never above the best
+    /// observed point's score; a bad penalty is refused.
+    #[test]
+    fn lowest_bound_finds_the_model_minimum_between_observations() {
+        let mut opt = Optimizer::new(space(), OptimizerConfig::default());
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut told = 0;
+        while told < 25 {
+            let x = [rng.random::<f64>(), rng.random::<f64>() * 4.0 - 2.0];
+            // Keep the observations at least 0.15 (unit) from the minimum.
+            if (x[0] - 0.3).hypot((x[1] + 0.5) / 4.0) < 0.15 {
+                continue;
+            }
+            opt.tell(&x, bowl(&x), 1e-4).unwrap();
+            told += 1;
+        }
+        let (x, e) = opt.lowest_bound(0.0).unwrap();
+        assert!((x[0] - 0.3).abs() < 0.05 && (x[1] + 0.5).abs() < 0.2, "{x:?}");
+        let observed: Vec<Vec<f64>> = opt.observations().iter().map(|o| o.x.clone()).collect();
+        let best_observed = observed
+            .iter()
+            .map(|x| opt.predict(x).unwrap().mean())
+            .fold(f64::INFINITY, f64::min);
+        assert!(e.mean() < best_observed, "{} vs {best_observed}", e.mean());
+        assert!(bowl(&x) < 1.01, "{}", bowl(&x));
+        let (_, e1) = opt.lowest_bound(1.0).unwrap();
+        let best_score = observed
+            .iter()
+            .map(|x| {
+                let p = opt.predict(x).unwrap();
+                p.mean() + p.variance().sqrt()
+            })
+            .fold(f64::INFINITY, f64::min);
+        assert!(e1.mean() + e1.variance().sqrt() <= best_score + 1e-9);
+        assert!(matches!(
+            opt.lowest_bound(-1.0),
+            Err(OptimizerError::BadConfig { field: "kappa", .. })
+        ));
+        assert!(matches!(
+            Optimizer::new(space(), OptimizerConfig::default()).lowest_bound(0.0),
+            Err(OptimizerError::NoData)
+        ));
     }
 
     #[test]

@@ -346,6 +346,13 @@ pub struct ExperimentConfig {
     pub max_seconds: f64,
     /// Breaths before a stop is allowed, `1..=max_breaths` (default 6).
     pub min_breaths: usize,
+    /// Breaths of an exploration evaluation, in 2..=200 (default: the same
+    /// window as the optimisation's, `max_breaths`). `max_seconds` applies
+    /// as well. Exploration is measured in full, so a long optimisation
+    /// window, which the stopping rule cuts short for settings unlikely to
+    /// win, need not make exploration long.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub exploration_breaths: Option<usize>,
     /// The stopping rule.
     pub stopping: StoppingSpec,
     /// The estimator.
@@ -401,6 +408,7 @@ impl Default for ExperimentConfig {
             exploration: ExplorationSpec::Count(8),
             max_breaths: 45,
             max_seconds: 150.0,
+            exploration_breaths: None,
             min_breaths: 6,
             stopping: StoppingSpec::default(),
             estimator: EstimatorSpec::default(),
@@ -549,6 +557,21 @@ impl ExperimentConfig {
                 self.min_breaths,
                 format!("in 1..={} (max_breaths)", self.max_breaths),
             ));
+        }
+        if let Some(b) = self.exploration_breaths {
+            if !(2..=200).contains(&b) {
+                return Err(bad("exploration_breaths", b, "in 2..=200"));
+            }
+            if self.stopping.adaptive && b < self.max_breaths {
+                return Err(bad(
+                    "exploration_breaths",
+                    b,
+                    format!(
+                        "at least max_breaths ({}) with stopping.adaptive: the adaptive thresholds are computed from full-length exploration traces",
+                        self.max_breaths
+                    ),
+                ));
+            }
         }
         let n = self.max_breaths;
         let m = self.min_breaths;

@@ -10,8 +10,8 @@ use std::sync::OnceLock;
 
 use hilbo_core::stopping::{
     CheckedRuleConfig, Decision, ExplorationTraces, FixedConfig, GittinsCache, GittinsConfig,
-    GittinsError, GittinsParams, OffsetConfig, RuleConfig, RuleKind, StoppingError, StoppingRule,
-    ThresholdSpec,
+    GittinsError, GittinsParams, OffsetConfig, Rule, RuleConfig, RuleKind, StoppingError,
+    StoppingRule, ThresholdSpec,
 };
 use numpy::{AllowTypeChange, PyArrayLike2, PyUntypedArrayMethods};
 use pyo3::exceptions::PyTypeError;
@@ -84,8 +84,8 @@ impl PyDecision {
         snake(&self.inner.verdict)
     }
 
-    /// Why the evaluation stopped (``"threshold_crossed"`` or
-    /// ``"maximum_length"``), ``None`` to continue.
+    /// Why the evaluation stopped (``"threshold"`` or
+    /// ``"max_breaths"``), ``None`` to continue.
     #[getter]
     fn reason(&self) -> Option<String> {
         match serde_json::to_value(self.inner.verdict) {
@@ -149,7 +149,7 @@ impl PyDecision {
 #[pyclass(module = "hilbo", name = "StoppingRule", subclass)]
 pub struct PyStoppingRule {
     config: CheckedRuleConfig,
-    rule: Box<dyn StoppingRule + Send + Sync>,
+    rule: Rule,
     step: usize,
 }
 

@@ -15,7 +15,7 @@ def test_fixed_window_stops_at_its_length():
     assert isinstance(rule, hilbo.StoppingRule) and rule.kind == "fixed"
     decisions = [rule.decide((1.0, 1.0), (0.0, 1.0)) for _ in range(3)]
     assert [d.verdict for d in decisions] == ["continue", "continue", "stop"]
-    assert decisions[-1].reason == "maximum_length" and decisions[-1].statistic == 3
+    assert decisions[-1].reason == "max_breaths" and decisions[-1].statistic == 3
     with pytest.raises(RuntimeError, match="call start_evaluation"):
         rule.decide((1.0, 1.0), (0.0, 1.0))
     rule.start_evaluation()
@@ -30,7 +30,7 @@ def test_sigma_offset_statistic_and_stop():
     assert d.statistic == pytest.approx(2.0 / math.sqrt(100.0))
     assert not d.stop and not d.crossed and d.threshold == 0.5
     d = rule.decide((310.0, 75.0), incumbent)
-    assert d.statistic == pytest.approx(1.0) and d.stop and d.reason == "threshold_crossed"
+    assert d.statistic == pytest.approx(1.0) and d.stop and d.reason == "threshold"
     assert d.step == 2
 
 
@@ -53,7 +53,7 @@ def test_gittins_rule():
         assert d.probability_of_improvement is not None
         if d.stop:
             break
-    assert step < 10 and d.reason == "threshold_crossed"
+    assert step < 10 and d.reason == "threshold"
     # The index of the state after one failure from a uniform prior at 1 - 1/N.
     first = hilbo.Gittins(10).decide((340.0, 100.0), incumbent)
     assert first.statistic == pytest.approx(hilbo.gittins_index(1, 2, 0.9), abs=2e-6)

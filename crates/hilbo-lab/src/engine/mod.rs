@@ -10,8 +10,8 @@
 //! `Idle -> Exploration -> Break -> Optimisation -> (Validation) -> Done`.
 //!
 //! - **Exploration**: every exploration point is measured for the full
-//!   window (`max_breaths` breaths or `max_seconds`), and told to the
-//!   optimiser. Their traces feed the estimator tuning (`tune = true`) and the
+//!   window (`exploration_breaths` breaths, default `max_breaths`, or
+//!   `max_seconds`), and told to the optimiser. Their traces feed the estimator tuning (`tune = true`) and the
 //!   adaptive thresholds (Algorithm 2).
 //! - **Break**: zero assistance for `break_min`; the first proposal is made
 //!   at its start.

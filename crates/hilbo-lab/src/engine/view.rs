@@ -71,6 +71,11 @@ pub enum ViewError {
 }
 
 impl Engine {
+    /// The optimiser: every setting told so far and the model on them.
+    pub fn optimizer(&self) -> &hilbo_core::optimizer::Optimizer {
+        &self.optimizer
+    }
+
     /// The posterior slices through the incumbent, `points` values per
     /// parameter.
     ///

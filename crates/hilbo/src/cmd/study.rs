@@ -43,7 +43,7 @@ use hilbo_lab::clock::Speed;
 use hilbo_lab::config::ExperimentConfig;
 use hilbo_lab::device::{DeviceCommand, ProfileParams};
 use hilbo_lab::mcmc_proposer::McmcProposer;
-use hilbo_lab::runner::{BackgroundProposer, NoHooks, RunOptions, run_virtual};
+use hilbo_lab::runner::{BackgroundProposer, RunOptions, run_virtual};
 use hilbo_lab::virtual_source::{VirtualBreaths, VirtualConfig};
 use hilbo_sim::population::{Member, Population, Subset};
 use hilbo_sim::study::{DEFAULT_RESAMPLES, Described, describe, paired};
@@ -82,6 +82,11 @@ pub struct Args {
     /// less of the breath noise.
     #[arg(long, default_value_t = 1)]
     replicates: usize,
+    /// Multiply every member's breath noise (coefficient of variation) by
+    /// this factor, in (0, 3]: how much of what a configuration loses is
+    /// the breath noise (1: the population as drawn).
+    #[arg(long, default_value_t = 1.0)]
+    noise_scale: f64,
     /// Bootstrap resamples.
     #[arg(long, default_value_t = DEFAULT_RESAMPLES)]
     resamples: usize,
@@ -199,6 +204,65 @@ pub struct SessionResult {
     pub optimisation_evaluations: usize,
     /// Breaths of the recommended setting's evaluations (0 if unknown).
     pub recommended_breaths: usize,
+    /// The largest share among the settings the session measured and told
+    /// the optimiser: what a recommendation that knew the true landscape
+    /// could have chosen (NaN when unknown).
+    pub best_measured_share: f64,
+    /// The share of the posterior-mean minimiser over the whole space at the
+    /// end of the session (NaN when unknown).
+    pub model_minimum_share: f64,
+    /// The share of the minimiser of posterior mean + 1 sd over the space.
+    pub model_lowest_bound_share: f64,
+    /// Every finished evaluation (engine sessions only).
+    pub evaluations: Vec<EvaluationDiagnosis>,
+}
+
+/// One finished evaluation of a study session, against the truth.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvaluationDiagnosis {
+    /// Phase (`exploration`, `optimisation`, ...).
+    pub phase: String,
+    /// Accepted breaths attributed to it.
+    pub breaths: usize,
+    /// Why it ended.
+    pub reason: String,
+    /// Whether the optimiser was told.
+    pub told: bool,
+    /// Its estimate of the steady-state cost (W) and sd.
+    pub mean: Option<f64>,
+    /// Standard deviation of the estimate (W).
+    pub sd: Option<f64>,
+    /// The true steady-state cost of its setting (W, without drift).
+    pub true_cost: Option<f64>,
+    /// The share of the achievable reduction of its setting.
+    pub share: Option<f64>,
+}
+
+/// Collects the finished evaluations of a session and its optimiser at the
+/// end.
+#[derive(Default)]
+struct Evaluations(
+    Vec<hilbo_lab::engine::EvaluationRecord>,
+    Option<Optimizer>,
+);
+
+impl hilbo_lab::runner::SessionHooks for Evaluations {
+    fn observe(
+        &mut self,
+        engine: &hilbo_lab::engine::Engine,
+        _event: &hilbo_lab::engine::Event,
+        actions: &[hilbo_lab::engine::Action],
+        _live: bool,
+    ) {
+        if self.1.is_none() && engine.phase() == hilbo_lab::engine::Phase::Done {
+            self.1 = Some(engine.optimizer().clone());
+        }
+        for a in actions {
+            if let hilbo_lab::engine::Action::EvaluationFinished(r) = a {
+                self.0.push(r.clone());
+            }
+        }
+    }
 }
 
 fn on_bound(x: &[f64], space: &Space) -> bool {
@@ -251,8 +315,43 @@ fn run_engine(
         subject: Some(stream_of(member)),
         ..RunOptions::default()
     };
-    let summary = run_virtual(config, &options, proposer, &mut NoHooks)
+    let mut finished = Evaluations::default();
+    let summary = run_virtual(config, &options, proposer, &mut finished)
         .with_context(|| format!("{label}, subject {}, {budget} min", member.index))?;
+    let mut evaluations = Vec::new();
+    for r in &finished.0 {
+        let truth = if r.setting.is_empty() {
+            None
+        } else {
+            Some((
+                member.subject.steady_state_cost(&r.setting, 0.0)?,
+                member.subject.share_of_reduction(&r.setting)?,
+            ))
+        };
+        evaluations.push(EvaluationDiagnosis {
+            phase: format!("{:?}", r.phase).to_lowercase(),
+            breaths: r.breaths,
+            reason: r.reason.clone(),
+            told: r.told,
+            mean: r.estimate.as_ref().map(|e| e.mean()),
+            sd: r.estimate.as_ref().map(|e| e.variance().sqrt()),
+            true_cost: truth.map(|t| t.0),
+            share: truth.map(|t| t.1),
+        });
+    }
+    let mut model_shares = [f64::NAN; 2];
+    if let Some(mut opt) = finished.1.take() {
+        for (k, kappa) in [0.0, 1.0].into_iter().enumerate() {
+            if let Ok((x, _)) = opt.lowest_bound(kappa) {
+                model_shares[k] = member.subject.share_of_reduction(&x)?;
+            }
+        }
+    }
+    let best_measured_share = evaluations
+        .iter()
+        .filter(|e| e.told)
+        .filter_map(|e| e.share)
+        .fold(f64::NAN, f64::max);
     let recommended = summary.best_setting.clone();
     let share = match &recommended {
         Some(x) => member.subject.share_of_reduction(x)?,
@@ -271,6 +370,10 @@ fn run_engine(
             .recommendation
             .as_ref()
             .map_or(0, |r| r.chosen.breaths),
+        best_measured_share,
+        model_minimum_share: model_shares[0],
+        model_lowest_bound_share: model_shares[1],
+        evaluations,
     })
 }
 
@@ -344,6 +447,10 @@ fn run_earlier_studies(
         share,
         optimisation_evaluations: evaluations,
         recommended_breaths: 0,
+        best_measured_share: f64::NAN,
+        model_minimum_share: f64::NAN,
+        model_lowest_bound_share: f64::NAN,
+        evaluations: Vec::new(),
     })
 }
 
@@ -360,6 +467,11 @@ pub struct CellSummary {
     pub on_bound: usize,
     /// Mean optimisation evaluations.
     pub mean_evaluations: f64,
+    /// Mean over sessions of the best share among the measured settings
+    /// (NaN when not known, as for `earlier-studies`): the gap to the
+    /// share is what the recommendation loses, the gap to 1 what the
+    /// search did not find.
+    pub best_measured: f64,
     /// Paired difference to the first configuration (fractions).
     pub versus_first: Option<Described>,
 }
@@ -378,6 +490,8 @@ pub struct StudyReport {
     /// Sessions per member, configuration and budget (a member's share is
     /// their mean).
     pub replicates: usize,
+    /// The factor on every member's breath noise (1: as drawn).
+    pub noise_scale: f64,
     /// Per configuration and budget.
     pub cells: Vec<CellSummary>,
     /// Every session.
@@ -396,13 +510,18 @@ fn pp(v: f64) -> String {
 pub fn markdown(r: &StudyReport) -> String {
     let mut s = String::new();
     s.push_str(&format!(
-        "Share of the achievable reduction reached by the recommended setting, {} subjects ({}){}, mean / median [95 % bootstrap interval of the mean]\n\n",
+        "Share of the achievable reduction reached by the recommended setting, {} subjects ({}){}{}, mean / median [95 % bootstrap interval of the mean]\n\n",
         r.members.len(),
         r.subjects,
         if r.replicates > 1 {
             format!(", each the mean of {} sessions", r.replicates)
         } else {
             String::new()
+        },
+        if r.noise_scale == 1.0 {
+            String::new()
+        } else {
+            format!(", breath noise x {}", r.noise_scale)
         }
     ));
     s.push_str("| configuration |");
@@ -420,13 +539,18 @@ pub fn markdown(r: &StudyReport) -> String {
         for b in &r.budgets {
             match cell(c, *b).and_then(|x| x.share.map(|d| (d, x))) {
                 Some((d, x)) => s.push_str(&format!(
-                    " {} / {} [{}, {}]; {} on a bound, {:.1} evals |",
+                    " {} / {} [{}, {}]; {} on a bound, {:.1} evals{} |",
                     pct(d.mean),
                     pct(d.median),
                     pct(d.mean_ci.0),
                     pct(d.mean_ci.1),
                     x.on_bound,
-                    x.mean_evaluations
+                    x.mean_evaluations,
+                    if x.best_measured.is_finite() {
+                        format!(", best measured {}", pct(x.best_measured))
+                    } else {
+                        String::new()
+                    }
                 )),
                 None => s.push_str(" - |"),
             }
@@ -500,11 +624,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
         }
     }
-    let population = Population::new(&space)?;
-    let mut members = population.subset(subset);
-    if let Some(n) = args.limit {
-        members.truncate(n);
+    if !(args.noise_scale.is_finite() && args.noise_scale > 0.0 && args.noise_scale <= 3.0) {
+        bail!(
+            "--noise-scale must be in (0, 3], got {}",
+            args.noise_scale
+        );
     }
+    let population = Population::new(&space)?;
+    let mut scaled: Vec<Member> = population.subset(subset).into_iter().cloned().collect();
+    if let Some(n) = args.limit {
+        scaled.truncate(n);
+    }
+    for m in &mut scaled {
+        m.noise_cv *= args.noise_scale;
+    }
+    let members: Vec<&Member> = scaled.iter().collect();
     if !(1..=20).contains(&args.replicates) {
         bail!("--replicates must be in 1..=20");
     }
@@ -606,6 +740,8 @@ fn summarise(
                     .map(|s| s.optimisation_evaluations as f64)
                     .sum::<f64>()
                     / these.len().max(1) as f64,
+                best_measured: these.iter().map(|s| s.best_measured_share).sum::<f64>()
+                    / these.len().max(1) as f64,
                 versus_first,
             });
         }
@@ -616,6 +752,7 @@ fn summarise(
         configs: variants.iter().map(|v| v.label.clone()).collect(),
         budgets: args.budgets.clone(),
         replicates: args.replicates,
+        noise_scale: args.noise_scale,
         cells,
         sessions,
     }
