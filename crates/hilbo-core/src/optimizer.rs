@@ -1005,7 +1005,10 @@ mod tests {
             told += 1;
         }
         let (x, e) = opt.lowest_bound(0.0).unwrap();
-        assert!((x[0] - 0.3).abs() < 0.05 && (x[1] + 0.5).abs() < 0.2, "{x:?}");
+        assert!(
+            (x[0] - 0.3).abs() < 0.05 && (x[1] + 0.5).abs() < 0.2,
+            "{x:?}"
+        );
         let observed: Vec<Vec<f64>> = opt.observations().iter().map(|o| o.x.clone()).collect();
         let best_observed = observed
             .iter()
