@@ -846,6 +846,11 @@ impl CheckedExperiment {
     pub fn max_breaths(&self) -> usize {
         self.rule.max_measurements()
     }
+    /// Breaths of an exploration evaluation (`exploration_breaths`, default
+    /// `max_breaths`).
+    pub fn exploration_breaths(&self) -> usize {
+        self.raw.exploration_breaths.unwrap_or(self.max_breaths())
+    }
     /// Breaths before a stop is allowed, and the fewest an evaluation needs
     /// to be told to the optimiser.
     pub fn min_breaths(&self) -> usize {
@@ -1226,6 +1231,35 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(msg.contains("none.toml"), "{msg}");
+    }
+
+    #[test]
+    fn exploration_breaths_is_checked_and_defaults_to_the_window() {
+        let c = ExperimentConfig::default().check().unwrap();
+        assert_eq!(c.exploration_breaths(), c.max_breaths());
+        let c = ExperimentConfig::from_toml("max_breaths = 90\nexploration_breaths = 45\n")
+            .unwrap()
+            .check()
+            .unwrap();
+        assert_eq!((c.exploration_breaths(), c.max_breaths()), (45, 90));
+        for (text, needle) in [
+            ("exploration_breaths = 1\n", "in 2..=200"),
+            ("exploration_breaths = 201\n", "in 2..=200"),
+            (
+                "max_breaths = 90\nexploration_breaths = 45\n[stopping]\nadaptive = true\n",
+                "full-length exploration traces",
+            ),
+        ] {
+            let e = ExperimentConfig::from_toml(text)
+                .unwrap()
+                .check()
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("exploration_breaths") && e.contains(needle),
+                "{e}"
+            );
+        }
     }
 
     #[test]

@@ -129,7 +129,7 @@ impl Engine {
                 (elapsed, d, (elapsed >= d).then_some(StopReason::Duration))
             }
             _ => {
-                let n = self.config.max_breaths();
+                let n = self.config.exploration_breaths();
                 (
                     step as f64,
                     n as f64,

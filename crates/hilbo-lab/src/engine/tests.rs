@@ -258,6 +258,45 @@ fn while_a_map_proposal_is_awaited_breaths_are_not_attributed_and_a_late_one_ala
     );
 }
 
+/// The evaluations `actions` finished, in order.
+fn finished_evaluations(actions: &[Action]) -> Vec<&EvaluationRecord> {
+    actions
+        .iter()
+        .filter_map(|a| match a {
+            Action::EvaluationFinished(e) => Some(e),
+            _ => None,
+        })
+        .collect()
+}
+
+/// `exploration_breaths` ends every exploration evaluation at its own
+/// window, while optimisation keeps `max_breaths`.
+#[test]
+fn exploration_has_its_own_window() {
+    let config = ExperimentConfig {
+        exploration_breaths: Some(5),
+        stopping: crate::config::StoppingSpec {
+            rule: hilbo_core::stopping::RuleKind::Fixed,
+            ..Default::default()
+        },
+        ..small()
+    };
+    let (_engine, _events, actions) = drive(config, false);
+    let finished = finished_evaluations(&actions);
+    let explo: Vec<_> = finished
+        .iter()
+        .filter(|e| e.phase == Phase::Exploration)
+        .collect();
+    assert_eq!(explo.len(), 3);
+    assert!(explo.iter().all(|e| e.breaths == 5), "{explo:?}");
+    assert!(
+        finished
+            .iter()
+            .any(|e| e.phase == Phase::Optimisation && e.breaths == 12),
+        "{finished:?}"
+    );
+}
+
 #[test]
 fn phases_in_order_and_summary() {
     let (engine, _events, actions) = drive(small(), false);
@@ -277,13 +316,7 @@ fn phases_in_order_and_summary() {
             Phase::Done
         ]
     );
-    let finished: Vec<&EvaluationRecord> = actions
-        .iter()
-        .filter_map(|a| match a {
-            Action::EvaluationFinished(e) => Some(e),
-            _ => None,
-        })
-        .collect();
+    let finished = finished_evaluations(&actions);
     // Exploration points measured for the full window.
     let explo: Vec<_> = finished
         .iter()
