@@ -157,3 +157,59 @@ fn replicates_average_within_a_member() {
     let out = hilbo(&["study", "--subjects", "all", "--replicates", "0"]);
     assert!(!out.status.success());
 }
+
+/// Every engine session reports its evaluations against the truth: the
+/// recommended setting is one of the told settings, so its share is one of
+/// theirs and at most the best measured share, which is the largest of
+/// them. `--noise-scale` changes the breath noise and is reported; a scale
+/// out of range is refused.
+#[test]
+fn sessions_report_their_evaluations_against_the_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = write(dir.path(), "a.toml", &small_experiment(1, 1.0, ""));
+    let plain = study(&["--subjects", "tuning", "--config", s(&a)]);
+    let quiet = study(&[
+        "--subjects",
+        "tuning",
+        "--config",
+        s(&a),
+        "--noise-scale",
+        "0.5",
+    ]);
+    assert_eq!(plain["noise_scale"], 1.0);
+    assert_eq!(quiet["noise_scale"], 0.5);
+    for sess in quiet["sessions"].as_array().unwrap() {
+        let evals = sess["evaluations"].as_array().unwrap();
+        assert!(!evals.is_empty(), "{sess}");
+        let told: Vec<f64> = evals
+            .iter()
+            .filter(|e| e["told"] == true)
+            .map(|e| e["share"].as_f64().unwrap())
+            .collect();
+        assert!(told.iter().all(|v| *v <= 1.0 + 1e-9), "{sess}");
+        let best = told.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        assert_eq!(sess["best_measured_share"].as_f64().unwrap(), best);
+        let share = sess["share"].as_f64().unwrap();
+        assert!(share <= best + 1e-12, "{sess}");
+        assert!(
+            told.iter().any(|v| (v - share).abs() < 1e-12),
+            "the recommendation is a told setting: {sess}"
+        );
+        for e in evals.iter().filter(|e| e["told"] == true) {
+            assert!(e["sd"].as_f64().unwrap() > 0.0, "{e}");
+            assert!(e["true_cost"].as_f64().unwrap() > 0.0, "{e}");
+        }
+        assert!(sess["model_minimum_share"].as_f64().unwrap() <= 1.0 + 1e-9);
+    }
+    let p = plain["sessions"].as_array().unwrap();
+    let q = quiet["sessions"].as_array().unwrap();
+    assert!(
+        p.iter()
+            .zip(q)
+            .any(|(a, b)| a["evaluations"] != b["evaluations"]),
+        "halving the breath noise changes the sessions"
+    );
+    let out = hilbo(&["study", "--subjects", "all", "--noise-scale", "0"]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("--noise-scale"), "{}", stderr(&out));
+}

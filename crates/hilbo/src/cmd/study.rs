@@ -241,10 +241,7 @@ pub struct EvaluationDiagnosis {
 /// Collects the finished evaluations of a session and its optimiser at the
 /// end.
 #[derive(Default)]
-struct Evaluations(
-    Vec<hilbo_lab::engine::EvaluationRecord>,
-    Option<Optimizer>,
-);
+struct Evaluations(Vec<hilbo_lab::engine::EvaluationRecord>, Option<Optimizer>);
 
 impl hilbo_lab::runner::SessionHooks for Evaluations {
     fn observe(
@@ -305,8 +302,7 @@ fn run_engine(
     let config = session_config(base, member, budget);
     let checked = config.clone().check()?;
     let mut mcmc = checked
-        .raw()
-        .mcmc
+        .mcmc()
         .then(|| McmcProposer::from_experiment(&checked));
     let proposer = mcmc.as_mut().map(|p| p as &mut dyn BackgroundProposer);
     let options = RunOptions {
@@ -331,7 +327,7 @@ fn run_engine(
         evaluations.push(EvaluationDiagnosis {
             phase: format!("{:?}", r.phase).to_lowercase(),
             breaths: r.breaths,
-            reason: r.reason.clone(),
+            reason: r.reason.as_str().to_string(),
             told: r.told,
             mean: r.estimate.as_ref().map(|e| e.mean()),
             sd: r.estimate.as_ref().map(|e| e.variance().sqrt()),
@@ -392,8 +388,7 @@ fn run_earlier_studies(
     let checked = config.check()?;
     let energy = *checked.energy();
     let mut stream = stream_of(member);
-    let params = hilbo_lab::config::optimizer_params(checked.raw())?;
-    let mut optimizer = Optimizer::new(space.clone(), params.check()?);
+    let mut optimizer = Optimizer::new(space.clone(), checked.optimizer_params().clone().check()?);
     let mut ls = FixedTauLeastSquares::new(LeastSquaresConfig::default())?;
     let mut t = 0.0;
     let mut measure = |x: &[f64],
@@ -421,7 +416,7 @@ fn run_earlier_studies(
     }
     // The break: zero assistance.
     stream.set_device(t, &DeviceCommand::ZeroAssistance);
-    t += checked.raw().break_min * 60.0;
+    t += checked.break_s();
     while stream.peek_time() < t {
         stream.next_breath();
     }
@@ -625,10 +620,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     if !(args.noise_scale.is_finite() && args.noise_scale > 0.0 && args.noise_scale <= 3.0) {
-        bail!(
-            "--noise-scale must be in (0, 3], got {}",
-            args.noise_scale
-        );
+        bail!("--noise-scale must be in (0, 3], got {}", args.noise_scale);
     }
     let population = Population::new(&space)?;
     let mut scaled: Vec<Member> = population.subset(subset).into_iter().cloned().collect();
