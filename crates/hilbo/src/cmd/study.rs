@@ -23,6 +23,13 @@
 //! configuration after the first the paired difference to the first
 //! ([`hilbo_sim::study::paired`]).
 //!
+//! Every engine session also reports each finished evaluation against the
+//! member's truth, the best share among the settings it measured and the
+//! share of the model's own minimum over the space
+//! ([`Optimizer::lowest_bound`]), which separate what the recommendation
+//! loses from what the search never found; `--noise-scale` scales every
+//! member's breath noise.
+//!
 //! The variant `earlier-studies` is the protocol of the earlier studies,
 //! run outside the engine on the same breath streams: the same exploration
 //! design, fixed 2-minute windows, the fixed-tau (42 s) least-squares
