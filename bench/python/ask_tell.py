@@ -37,7 +37,7 @@ P = [
 
 
 def hartmann6(x) -> float:
-    """Hartmann-6, minimum -3.32237 (the Rust example's arithmetic)."""
+    """Hartmann-6, minimum -3.32237 (the arithmetic of hilbo_sim::functions, which the Rust example uses)."""
     total = 0.0
     for i in range(4):
         inner = 0.0
