@@ -4,7 +4,8 @@
 //! waits for. Two sources of session time:
 //!
 //! - [`SimClock`]: the simulated clock of the virtual subject. Session time
-//!   advances only when the runner calls [`SimClock::advance_to`], which waits
+//!   advances only when the runner calls [`SimClock::advance_to`] (or waits
+//!   for [`SimClock::deadline`] itself and calls [`SimClock::arrive`]), which waits
 //!   on the wall clock for `Δt / speed` (`--speed 60`: one simulated minute
 //!   per wall second; `--speed 1`: real time; `--speed max`: no waiting).
 //!   Deadlines are computed from an anchor, `wall(t) = wall₀ + (t − t₀) /
@@ -258,22 +259,36 @@ impl SimClock {
             });
         }
         if let Some(deadline) = self.deadline(session_s) {
-            let now = Instant::now();
-            if deadline > now {
-                tokio::time::sleep_until(deadline).await;
-                self.now_s = session_s;
-            } else {
-                self.now_s = session_s;
-                let late = now - deadline;
-                if late > MAX_LAG {
-                    self.slipped += late;
-                    self.reanchor();
-                }
-            }
-        } else {
-            self.now_s = session_s;
+            tokio::time::sleep_until(deadline).await;
         }
+        self.arrive(session_s);
         Ok(())
+    }
+
+    /// Set the clock to `session_s` without waiting (the caller waited for
+    /// [`SimClock::deadline`] itself, in slices). A time before the present
+    /// or not finite leaves the clock where it is. If the wall clock is more
+    /// than [`MAX_LAG`] past the deadline, the clock slips (re-anchors).
+    pub fn arrive(&mut self, session_s: f64) {
+        if !session_s.is_finite() || session_s < self.now_s {
+            return;
+        }
+        let late = self
+            .deadline(session_s)
+            .map(|deadline| Instant::now().saturating_duration_since(deadline));
+        self.now_s = session_s;
+        if let Some(late) = late.filter(|late| *late > MAX_LAG) {
+            self.slipped += late;
+            self.reanchor();
+        }
+    }
+
+    /// The session time the wall clock has reached on the schedule, never
+    /// before the present session time (`None` for [`Speed::Max`]).
+    pub fn reached_s(&self) -> Option<f64> {
+        self.speed
+            .session_for(Instant::now().saturating_duration_since(self.anchor_wall))
+            .map(|s| (self.anchor_s + s).max(self.now_s))
     }
 
     /// [`SimClock::advance_to`] by `dt_s` seconds from now.
@@ -460,6 +475,25 @@ mod tests {
         ));
         assert!(SimClock::new(f64::INFINITY, Speed::Max).is_err());
         assert!(close(clock.now_s(), 5.0));
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn arrive_and_reached_follow_the_schedule() {
+        let mut clock = SimClock::new(10.0, Speed::factor(10.0).unwrap()).unwrap();
+        tokio::time::advance(Duration::from_secs(2)).await;
+        assert!(close(clock.reached_s().unwrap(), 30.0));
+        clock.arrive(30.0);
+        assert!(close(clock.now_s(), 30.0));
+        assert_eq!(clock.slipped(), Duration::ZERO, "on time");
+        clock.arrive(20.0);
+        assert!(close(clock.now_s(), 30.0), "never backwards");
+        // 10 wall seconds late for 40 s: the clock slips and re-anchors.
+        tokio::time::advance(Duration::from_secs(9)).await;
+        clock.arrive(40.0);
+        assert_eq!(clock.slipped(), Duration::from_secs(8));
+        assert!(close(clock.reached_s().unwrap(), 40.0));
+        let max = SimClock::new(0.0, Speed::Max).unwrap();
+        assert_eq!(max.reached_s(), None);
     }
 
     #[test]

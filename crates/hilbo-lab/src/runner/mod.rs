@@ -1,5 +1,5 @@
-//! The session runner: the loop that connects a breath source, the device
-//! link, the engine, a clock and the journal.
+//! The session runner: the one loop that connects a breath source, the
+//! device link, the engine, a clock, the proposal service and the journal.
 //!
 //! ```text
 //! next event (virtual subject, cart bridge, file replay, clock, operator, background proposal)
@@ -11,21 +11,24 @@
 //!   -> hooks.observe(engine, event, actions, live)
 //! ```
 //!
-//! Two runners share this loop:
+//! One loop, [`run_session`], over a breath source and a clock
+//! (`runner/session.rs`):
 //!
-//! - [`run_virtual`] (module `subject`): the virtual subject under a
-//!   simulated clock. Session time is the virtual breaths' timestamps and
-//!   ticks every `tick_s`; the wall clock only paces (`--speed`). A
-//!   background (fully Bayesian) proposal requested at session time `t` is
-//!   delivered at `t + mcmc_compute_s`, so a run is a pure function of its
-//!   seed.
-//! - [`run_external`] (module `external`): a cart bridge over TCP or a file
-//!   replay. Session time is the cart's clock (the breath timestamps); the
-//!   wall clock only drives silence detection; a background proposal is
-//!   computed on a worker thread and delivered as an event when it is done.
+//! - the virtual subject on the simulated clock: session time is the
+//!   virtual breaths' timestamps and ticks every `tick_s`; the wall clock
+//!   only paces (`--speed`, none at `--speed max`);
+//! - an external source (a cart bridge over TCP, a file replay, or any
+//!   other [`SourceSpec`] that [`crate::source::ExternalSource`] opens) on
+//!   the cart's clock: session time is the breath timestamps; the wall
+//!   clock only drives silence detection (a live source) or paces a file.
 //!
-//! Without a [`BackgroundProposer`] the engine falls back to MAP at every
-//! stop.
+//! [`run_virtual`] and [`run_external`] are [`run_session`] with the source
+//! named. Proposals go through one service (`runner/proposals.rs`): the
+//! MAP and the MCMC proposals are requested by actions and answered as
+//! events, computed in session time (the virtual subject, a file at
+//! `--speed max`: a run is a pure function of its inputs) or on worker
+//! threads (a live session). Without a [`BackgroundProposer`] the engine
+//! falls back to MAP at every stop.
 //!
 //! # Resume
 //!
@@ -52,8 +55,8 @@
 //! # References
 //! - C. Liu (2018), thesis, 1.4 and Chapter 4.
 
-mod external;
-mod subject;
+mod proposals;
+mod session;
 
 use std::path::{Path, PathBuf};
 
@@ -62,16 +65,18 @@ use hilbo_core::optimizer::{OptimizerState, Proposal};
 use crate::clock::Speed;
 use crate::config::{ConfigError, ExperimentConfig};
 use crate::device::{DeviceCommand, DeviceError, DeviceLink, DeviceTarget, ProfileParams};
-use crate::engine::{Action, Engine, EngineError, Event, MapOutcome, OperatorCommand, Summary};
+use crate::engine::{Action, Engine, EngineError, Event, OperatorCommand, Phase, Summary};
 use crate::journal::{
     AlarmRow, BreathRow, BreathVerdict, DecisionRow, DeviceCommandRow, EvaluationRow, Journal,
     JournalError, ProposalRow, SessionMeta,
 };
-use crate::source::SourceError;
-use crate::virtual_source::VirtualBreaths;
+use crate::source::{SourceError, SourceSpec};
+use crate::virtual_source::{VirtualBreaths, VirtualConfig};
 
-pub use external::run_external;
-pub use subject::run_virtual;
+use proposals::{Answer, ProposalService, Received};
+use session::{Breaths, Clock};
+
+pub use session::{MAX_CATCH_UP_TICKS, POLL};
 
 /// Why a session could not run.
 #[derive(Debug, thiserror::Error)]
@@ -110,7 +115,7 @@ pub enum RunError {
 
 /// A fully Bayesian proposer run beside the session (one required method).
 ///
-/// `Send`, so that [`run_external`] can run it on a worker thread.
+/// `Send`, so that a live session can run it on a worker thread.
 pub trait BackgroundProposer: Send {
     /// The proposal for `state`, or `None` if it cannot be computed.
     fn propose(&mut self, state: &OptimizerState) -> Option<Proposal>;
@@ -158,7 +163,7 @@ impl<F: FnMut(&Engine, &Event, &[Action])> SessionHooks for F {
     }
 }
 
-/// Options of [`run_virtual`] and [`run_external`].
+/// Options of [`run_session`].
 #[derive(Debug, Clone)]
 pub struct RunOptions {
     /// Wall-clock pacing: the simulated clock of the virtual subject; for a
@@ -175,7 +180,7 @@ pub struct RunOptions {
     pub tick_s: f64,
     /// What the journal's metadata says about the run.
     pub meta: SessionMeta,
-    /// [`run_virtual`]: this breath stream instead of the virtual subject
+    /// The virtual subject: this breath stream instead of the one
     /// drawn from the config's seed (a population member).
     pub subject: Option<VirtualBreaths>,
 }
@@ -238,49 +243,37 @@ pub(crate) fn clock_time(engine: &Engine, event: &Event) -> Option<f64> {
     }
 }
 
-/// The loop state shared by both runners.
-struct Loop {
+/// The loop's state: the engine, the device, the journal, the proposal
+/// service and the virtual subject (whose cost follows the device).
+struct Loop<'p> {
     engine: Engine,
     /// The virtual subject, whose cost follows the device commands.
     stream: Option<VirtualBreaths>,
     device: Box<dyn DeviceLink + Send>,
     journal: Option<Journal>,
-    /// Whether a background proposer exists.
-    background: bool,
-    /// A requested background proposal: (due session time, job, state).
-    pending: Option<(f64, u64, OptimizerState)>,
-    /// A requested MAP proposal not yet answered: (job, state).
-    map_request: Option<(u64, OptimizerState)>,
-    /// MAP proposals go to a worker thread (a live session); otherwise they
-    /// are computed at once and answered before the next event.
-    map_worker: bool,
+    /// MAP and MCMC proposals, asked for by actions, answered as events.
+    proposals: ProposalService<'p>,
     /// Events the device produced, handled next.
     follow_ups: Vec<Event>,
-    mcmc_compute_s: f64,
     /// Session time: the largest event time so far.
     now: f64,
 }
 
-impl Loop {
+impl<'p> Loop<'p> {
     fn new(
         engine: Engine,
         stream: Option<VirtualBreaths>,
         device: Box<dyn DeviceLink + Send>,
         journal: Option<Journal>,
-        background: bool,
+        proposals: ProposalService<'p>,
     ) -> Self {
-        let mcmc_compute_s = engine.config().mcmc_compute_s();
         Self {
             engine,
             stream,
             device,
             journal,
-            background,
-            pending: None,
-            map_request: None,
-            map_worker: false,
+            proposals,
             follow_ups: Vec::new(),
-            mcmc_compute_s,
             now: 0.0,
         }
     }
@@ -297,7 +290,7 @@ impl Loop {
             None => 0,
         };
         let actions = self.engine.handle(&event);
-        self.answered(&event);
+        self.proposals.answered(&event);
         self.apply(now, seq, &actions, true)?;
         self.record_unused_breath(seq, &event, &actions)?;
         if matches!(event, Event::Tick { .. }) {
@@ -307,13 +300,54 @@ impl Loop {
         Ok(())
     }
 
-    /// Emit the device's follow-up events until there are none.
-    fn drain_follow_ups(&mut self, hooks: &mut dyn SessionHooks) -> Result<(), RunError> {
-        while !self.follow_ups.is_empty() {
-            let e = self.follow_ups.remove(0);
-            self.emit(e, hooks)?;
+    /// Emit `event`, then what it leads to: a MAP proposal computed on the
+    /// loop (handled before any other event, as if computed inline) and the
+    /// device's follow-up events, until there are none.
+    fn emit_all(&mut self, event: Event, hooks: &mut dyn SessionHooks) -> Result<(), RunError> {
+        self.emit(event, hooks)?;
+        self.drain(hooks)
+    }
+
+    /// Emit the loop-computed MAP answers and the device's follow-ups.
+    fn drain(&mut self, hooks: &mut dyn SessionHooks) -> Result<(), RunError> {
+        loop {
+            self.proposals.submit();
+            if let Some(e) = self.proposals.inline_map() {
+                self.emit(e, hooks)?;
+            } else if self.follow_ups.is_empty() {
+                return Ok(());
+            } else {
+                let e = self.follow_ups.remove(0);
+                self.emit(e, hooks)?;
+            }
         }
-        Ok(())
+    }
+
+    /// A simulated-time proposal due by session time `t`, first.
+    fn deliver_due(&mut self, t: f64, hooks: &mut dyn SessionHooks) -> Result<(), RunError> {
+        match self.proposals.due(t) {
+            Some(answer) => self.answer(answer, hooks),
+            None => Ok(()),
+        }
+    }
+
+    /// A worker's result.
+    fn receive(&mut self, r: Received, hooks: &mut dyn SessionHooks) -> Result<(), RunError> {
+        match self.proposals.accept(r) {
+            Some(answer) => self.answer(answer, hooks),
+            None => Ok(()),
+        }
+    }
+
+    fn answer(&mut self, answer: Answer, hooks: &mut dyn SessionHooks) -> Result<(), RunError> {
+        match answer {
+            Answer::Event(e) => self.emit_all(e, hooks),
+            Answer::Notice(n) => {
+                hooks.notice(&n);
+                // A lost MAP worker: its open request is answered on the loop.
+                self.drain(hooks)
+            }
+        }
     }
 
     /// Replay journaled events into the engine (not sent to the device;
@@ -336,19 +370,16 @@ impl Loop {
                 self.now = self.now.max(t);
             }
             let actions = self.engine.handle(ev);
-            self.answered(ev);
+            self.proposals.answered(ev);
             self.apply(self.now, *seq, &actions, false)?;
             self.record_unused_breath(*seq, ev, &actions)?;
             hooks.observe(&self.engine, ev, &actions, false);
-            if let Event::BackgroundProposal { .. } = ev {
-                self.pending = None;
-            }
         }
         if let Some(j) = self.journal.as_mut() {
             j.commit_batch()?;
         }
-        // Killed while a MAP proposal was being computed: ask again.
-        self.serve_map();
+        // Killed while a MAP proposal was being computed: it is asked for
+        // again (the request was replayed), answered after the replay.
         hooks.notice(&format!(
             "resumed: {} journaled events replayed, session time {:.1} s, phase {:?}",
             events.len(),
@@ -356,32 +387,6 @@ impl Loop {
             self.engine.phase()
         ));
         Ok(())
-    }
-
-    /// A MAP proposal event answers the request it names.
-    fn answered(&mut self, event: &Event) {
-        if let Event::MapProposal { job, .. } = event {
-            if self.map_request.as_ref().is_some_and(|r| r.0 == *job) {
-                self.map_request = None;
-            }
-        }
-    }
-
-    /// Without a worker, compute the requested MAP proposal now; it is
-    /// handled next, before any other event (as if computed inline).
-    fn serve_map(&mut self) {
-        if self.map_worker {
-            return;
-        }
-        if let Some((job, state)) = self.map_request.take() {
-            self.follow_ups.insert(
-                0,
-                Event::MapProposal {
-                    job,
-                    outcome: MapOutcome::compute(state),
-                },
-            );
-        }
     }
 
     /// Apply the effects of `actions` (at session time `t`).
@@ -397,25 +402,9 @@ impl Loop {
                     }
                     self.send(t, seq, command)?;
                 }
-                Action::StartBackgroundProposal { job, state } if self.background => {
-                    self.pending = Some((t + self.mcmc_compute_s, *job, state.clone()));
-                }
-                Action::RequestMapProposal { job, state } => {
-                    self.map_request = Some((*job, state.clone()));
-                    if live {
-                        self.serve_map();
-                    }
-                }
-                Action::CancelBackgroundProposal { job }
-                    if self.pending.as_ref().is_some_and(|p| p.1 == *job) =>
-                {
-                    self.pending = None;
-                }
-                Action::CancelBackgroundProposal { job }
-                    if self.map_request.as_ref().is_some_and(|p| p.0 == *job) =>
-                {
-                    self.map_request = None;
-                }
+                Action::StartBackgroundProposal { .. }
+                | Action::RequestMapProposal { .. }
+                | Action::CancelBackgroundProposal { .. } => self.proposals.request(t, a),
                 _ => {}
             }
             self.record(t, seq, a)?;
@@ -623,6 +612,122 @@ impl Loop {
         }
         Ok(summary)
     }
+}
+
+/// Run a session: the breaths of `source` (the virtual subject for
+/// [`SourceSpec::Virtual`], drawn from the config's seed or given as
+/// [`RunOptions::subject`]; otherwise an external source), on the simulated
+/// clock (the virtual subject) or the cart's (see the module documentation
+/// of the loop, `runner/session.rs`). `proposer` computes the fully
+/// Bayesian proposals (none: MAP at every stop). `hooks` see every event
+/// with the engine after handling it and the actions it produced (replayed
+/// ones with `live = false`), are polled for operator commands at least
+/// every 50 ms of wall time, and are told about the transport (the TCP
+/// address the source listens on: `listening for breaths on tcp://...`).
+///
+/// # Errors
+/// [`RunError`] for a bad config, a journal, device, source or resume
+/// failure.
+pub fn run_session(
+    config: ExperimentConfig,
+    options: &RunOptions,
+    source: &SourceSpec,
+    proposer: Option<&mut dyn BackgroundProposer>,
+    hooks: &mut dyn SessionHooks,
+) -> Result<Summary, RunError> {
+    let (config, journal, events) = open_journal(config, options)?;
+    let checked = config.check()?;
+    let is_virtual = matches!(source, SourceSpec::Virtual);
+    let is_file = matches!(source, SourceSpec::File(_));
+    let stream = if is_virtual {
+        Some(match &options.subject {
+            Some(stream) => stream.clone(),
+            None => {
+                let mut vc = VirtualConfig::new(checked.seed());
+                vc.tau_s = 42.0;
+                VirtualBreaths::new(vc, checked.space())
+                    .map_err(|e| RunError::Subject(e.to_string()))?
+            }
+        })
+    } else {
+        None
+    };
+    let device = options.device.open(checked.guard().clone())?;
+    let mcmc_compute_s = checked.mcmc_compute_s();
+    let engine = Engine::new(checked)?;
+    let (mut breaths, mut clock) = if is_virtual {
+        (
+            Breaths::Virtual {
+                journal: options.journal.clone().unwrap_or_default(),
+            },
+            Clock::simulated(options.speed, options.tick_s),
+        )
+    } else {
+        (
+            Breaths::external(source),
+            Clock::cart(options.speed, options.tick_s, is_file),
+        )
+    };
+    // Proposals in session time where session time does not depend on the
+    // wall clock (exact, a pure function of the inputs); on workers otherwise.
+    let in_session_time = is_virtual || (is_file && options.speed == Speed::Max);
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(RunError::Runtime)?;
+    std::thread::scope(|scope| {
+        let proposer = proposer.map(|p| p as &mut dyn BackgroundProposer);
+        let proposals = if in_session_time {
+            ProposalService::in_session_time(proposer, mcmc_compute_s)
+        } else {
+            ProposalService::on_workers(scope, proposer)
+        };
+        let mut lp = Loop::new(engine, stream, device, journal, proposals);
+        session::replay(&mut lp, &events, &mut breaths, &mut clock, hooks)?;
+        if !events.is_empty() && lp.engine.phase() != Phase::Done {
+            lp.resend_current(hooks);
+        }
+        lp.drain(hooks)?;
+        let r = rt.block_on(session::drive(&mut lp, &mut breaths, &mut clock, hooks));
+        if lp.proposals.mcmc_in_progress() {
+            hooks.notice("waiting for the background proposal in progress to finish");
+        }
+        r?;
+        // Dropping the loop closes the workers' channels; the scope joins them.
+        lp.finish(options.journal.as_deref())
+    })
+}
+
+/// [`run_session`] on the virtual subject.
+///
+/// # Errors
+/// As [`run_session`].
+pub fn run_virtual(
+    config: ExperimentConfig,
+    options: &RunOptions,
+    proposer: Option<&mut dyn BackgroundProposer>,
+    hooks: &mut dyn SessionHooks,
+) -> Result<Summary, RunError> {
+    run_session(config, options, &SourceSpec::Virtual, proposer, hooks)
+}
+
+/// [`run_session`] on an external source (a cart bridge over TCP, a file
+/// replay, ...).
+///
+/// # Errors
+/// As [`run_session`]; [`RunError::Source`] with
+/// [`crate::source::SourceError::NotExternal`] for [`SourceSpec::Virtual`].
+pub fn run_external(
+    config: ExperimentConfig,
+    options: &RunOptions,
+    source: &SourceSpec,
+    proposer: Option<&mut dyn BackgroundProposer>,
+    hooks: &mut dyn SessionHooks,
+) -> Result<Summary, RunError> {
+    if matches!(source, SourceSpec::Virtual) {
+        return Err(SourceError::NotExternal.into());
+    }
+    run_session(config, options, source, proposer, hooks)
 }
 
 /// The default journal file name.
