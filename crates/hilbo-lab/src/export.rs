@@ -16,7 +16,8 @@
 //!
 //! A journal whose session did not finish (the process was killed, or the
 //! session is still running) has no summary row. Its events are then
-//! replayed into a fresh [`Engine`] built from the journaled config (the
+//! replayed ([`crate::journal_replay`]) into a fresh [`Engine`] built from
+//! the journaled config (the
 //! engine is deterministic, so this is the state the session had at its last
 //! event): [`SessionExport::partial_summary`] is the summary so far and
 //! [`SessionExport::in_progress`] the evaluation being measured;
@@ -60,6 +61,7 @@ use crate::engine::{
     Proposer, Summary,
 };
 use crate::journal::{BreathVerdict, Journal, JournalError, JournalInfo, WalState};
+use crate::journal_replay::{Unobserved, replay_events};
 
 /// Why a journal could not be exported.
 #[derive(Debug, thiserror::Error)]
@@ -464,9 +466,11 @@ impl SessionExport {
             (None, None)
         } else {
             let mut engine = Engine::new(checked)?;
-            for e in &events {
-                engine.handle(&e.event);
-            }
+            replay_events(
+                &mut engine,
+                events.iter().map(|e| (e.seq, &e.event)),
+                &mut Unobserved,
+            );
             let current = engine.snapshot().current;
             (Some(engine.summary_so_far()), current)
         };

@@ -14,6 +14,7 @@ pub mod device;
 pub mod engine;
 pub mod export;
 pub mod journal;
+pub mod journal_replay;
 pub mod mcmc_proposer;
 pub mod replay;
 pub mod runner;

@@ -49,6 +49,8 @@
 //! - C. Liu (2018), thesis, eq 2.1-2.5 (estimator), 3.4-3.9 (rules),
 //!   Algorithm 2 (adaptive thresholds), Chapter 4 (the session).
 
+use std::ops::ControlFlow;
+
 use serde::{Deserialize, Serialize};
 
 use hilbo_core::Estimate;
@@ -60,6 +62,7 @@ use hilbo_core::stopping::{
 use crate::config::{ConfigError, ExperimentConfig, StoppingSpec};
 use crate::engine::{Action, DecisionRecord, Engine, EngineError, Event, Phase};
 use crate::journal::{Journal, JournalError};
+use crate::journal_replay::{self, JournalReplayError, ReplayObserver, replay_events};
 
 /// Why a journal could not be replayed.
 #[derive(Debug, thiserror::Error)]
@@ -77,6 +80,16 @@ pub enum ReplayError {
     /// The what-if rule could not be built.
     #[error("stopping rule: {0}")]
     Rule(#[from] StoppingError),
+}
+
+impl From<JournalReplayError> for ReplayError {
+    fn from(e: JournalReplayError) -> Self {
+        match e {
+            JournalReplayError::Journal(e) => ReplayError::Journal(e),
+            JournalReplayError::Config(e) => ReplayError::Config(e),
+            JournalReplayError::Engine(e) => ReplayError::Engine(e),
+        }
+    }
 }
 
 /// The other rule of a what-if. Unset fields keep the session's
@@ -241,17 +254,21 @@ struct Session {
     finished: bool,
 }
 
-/// Replay `events` into a fresh engine for `config`.
-fn replay_session(config: ExperimentConfig, events: &[Event]) -> Result<Session, ReplayError> {
+/// Replay `events` into a fresh engine for `config` (the one journal
+/// replay, [`crate::journal_replay`]), collecting the decisions, the
+/// optimisation evaluations and the rule after exploration.
+fn replay_session(
+    config: ExperimentConfig,
+    events: &[(u64, Event)],
+) -> Result<Session, ReplayError> {
     let mut engine = Engine::new(config.check()?)?;
     let mut decisions = Vec::new();
     let mut evaluations: Vec<Measured> = Vec::new();
     let mut previous = None;
     let mut previous_at_optimisation = None;
     let mut rule = None;
-    for ev in events {
-        let actions = engine.handle(ev);
-        for a in &actions {
+    let mut observe = |engine: &Engine, _: &Event, actions: &[Action]| {
+        for a in actions {
             match a {
                 Action::EvaluationStarted {
                     index,
@@ -303,7 +320,12 @@ fn replay_session(config: ExperimentConfig, events: &[Event]) -> Result<Session,
         if rule.is_none() && matches!(engine.phase(), Phase::Break | Phase::Optimisation) {
             rule = Some((engine.rule_config().clone(), engine.estimator().clone()));
         }
-    }
+    };
+    replay_events(
+        &mut engine,
+        events.iter().map(|(s, e)| (*s, e)),
+        &mut observe,
+    );
     let (rule, estimator) = match rule {
         Some(r) => r,
         None => (engine.rule_config().clone(), engine.estimator().clone()),
@@ -318,13 +340,26 @@ fn replay_session(config: ExperimentConfig, events: &[Event]) -> Result<Session,
     })
 }
 
+/// Ends a replay once the exploration is over.
+struct UntilExplored;
+
+impl ReplayObserver for UntilExplored {
+    fn after(&mut self, engine: &Engine, _: u64, _: &Event, _: &[Action]) -> ControlFlow<()> {
+        if matches!(engine.phase(), Phase::Break | Phase::Optimisation) {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    }
+}
+
 /// The rule and the estimator a session with `what_if` would have used
 /// after exploration: the exploration phase replayed into an engine
 /// configured with the other rule.
 fn what_if_rule(
     config: &ExperimentConfig,
     what_if: &WhatIf,
-    events: &[Event],
+    events: &[(u64, Event)],
 ) -> Result<(CheckedRuleConfig, MetabolicUkf), ReplayError> {
     let mut c = config.clone();
     c.stopping = StoppingSpec {
@@ -337,12 +372,11 @@ fn what_if_rule(
     };
     let mut engine = Engine::new(c.check()?)?;
     engine.force_inline_proposals();
-    for ev in events {
-        engine.handle(ev);
-        if matches!(engine.phase(), Phase::Break | Phase::Optimisation) {
-            break;
-        }
-    }
+    replay_events(
+        &mut engine,
+        events.iter().map(|(s, e)| (*s, e)),
+        &mut UntilExplored,
+    );
     Ok((engine.rule_config().clone(), engine.estimator().clone()))
 }
 
@@ -419,12 +453,7 @@ pub fn replay_journal(
     journal: &Journal,
     what_if: Option<&WhatIf>,
 ) -> Result<ReplayReport, ReplayError> {
-    let config: ExperimentConfig = journal.config()?;
-    let events: Vec<Event> = journal
-        .events::<Event>()?
-        .into_iter()
-        .map(|e| e.event)
-        .collect();
+    let (config, events) = journal_replay::read(journal).map_err(ReplayError::from)?;
     let journaled: Vec<DecisionRecord> = journal
         .decisions::<DecisionRecord>()?
         .into_iter()

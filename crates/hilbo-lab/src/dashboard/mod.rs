@@ -69,9 +69,10 @@ use std::sync::{Arc, Mutex, MutexGuard, mpsc};
 
 pub use model::{DashboardState, SessionModel};
 
-use crate::config::{CheckedExperiment, ConfigError, ExperimentConfig};
+use crate::config::{CheckedExperiment, ConfigError};
 use crate::engine::{Action, Engine, EngineError, Event, OperatorCommand};
 use crate::journal::{Journal, JournalError};
+use crate::journal_replay::{self, JournalReplayError};
 use crate::runner::SessionHooks;
 
 /// The default address: loopback, a port picked for hilbo.
@@ -395,25 +396,31 @@ impl SessionHooks for DashboardHooks<'_> {
 /// [`DashboardError::Journal`], [`DashboardError::Config`] or
 /// [`DashboardError::Engine`].
 pub fn replay_journal(path: &Path) -> Result<DashboardState, DashboardError> {
-    let jerr = |source| DashboardError::Journal {
-        path: path.to_path_buf(),
-        source: Box::new(source),
-    };
-    let journal = Journal::open_read_only(path).map_err(jerr)?;
-    let config: ExperimentConfig = journal.config().map_err(jerr)?;
-    let checked = config.check().map_err(|source| DashboardError::Config {
-        path: path.to_path_buf(),
-        source: Box::new(source),
-    })?;
-    let mut engine = Engine::new(checked).map_err(|source| DashboardError::Engine {
+    let journal = Journal::open_read_only(path).map_err(|source| DashboardError::Journal {
         path: path.to_path_buf(),
         source: Box::new(source),
     })?;
     let mut model = SessionModel::new();
-    for e in journal.events::<Event>().map_err(jerr)? {
-        let actions = engine.handle(&e.event);
-        model.observe(&engine, &e.event, &actions, false);
-    }
+    let mut observe = |engine: &Engine, event: &Event, actions: &[Action]| {
+        model.observe(engine, event, actions, false)
+    };
+    let engine = journal_replay::replay(&journal, &mut observe).map_err(|e| {
+        let path = path.to_path_buf();
+        match e {
+            JournalReplayError::Config(source) => DashboardError::Config {
+                path,
+                source: Box::new(source),
+            },
+            JournalReplayError::Engine(source) => DashboardError::Engine {
+                path,
+                source: Box::new(source),
+            },
+            JournalReplayError::Journal(source) => DashboardError::Journal {
+                path,
+                source: Box::new(source),
+            },
+        }
+    })?;
     if model.slices_due() || model.state().slices.is_none() {
         model.refresh_slices(&engine);
     }

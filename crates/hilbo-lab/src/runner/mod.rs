@@ -58,6 +58,7 @@
 mod proposals;
 mod session;
 
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 use hilbo_core::optimizer::{OptimizerState, Proposal};
@@ -70,6 +71,7 @@ use crate::journal::{
     AlarmRow, BreathRow, BreathVerdict, DecisionRow, DeviceCommandRow, EvaluationRow, Journal,
     JournalError, ProposalRow, SessionMeta,
 };
+use crate::journal_replay::{ReplayObserver, replay_events};
 use crate::source::{SourceError, SourceSpec};
 use crate::virtual_source::{VirtualBreaths, VirtualConfig};
 
@@ -243,10 +245,15 @@ pub(crate) fn clock_time(engine: &Engine, event: &Event) -> Option<f64> {
     }
 }
 
-/// The loop's state: the engine, the device, the journal, the proposal
-/// service and the virtual subject (whose cost follows the device).
+/// The loop's state: the engine and everything the engine's actions act on.
 struct Loop<'p> {
     engine: Engine,
+    fx: Effects<'p>,
+}
+
+/// What the engine's actions act on: the device, the journal, the proposal
+/// service and the virtual subject (whose cost follows the device).
+struct Effects<'p> {
     /// The virtual subject, whose cost follows the device commands.
     stream: Option<VirtualBreaths>,
     device: Box<dyn DeviceLink + Send>,
@@ -269,12 +276,14 @@ impl<'p> Loop<'p> {
     ) -> Self {
         Self {
             engine,
-            stream,
-            device,
-            journal,
-            proposals,
-            follow_ups: Vec::new(),
-            now: 0.0,
+            fx: Effects {
+                stream,
+                device,
+                journal,
+                proposals,
+                follow_ups: Vec::new(),
+                now: 0.0,
+            },
         }
     }
 
@@ -282,17 +291,17 @@ impl<'p> Loop<'p> {
     /// them to `hooks` (live).
     fn emit(&mut self, event: Event, hooks: &mut dyn SessionHooks) -> Result<(), RunError> {
         if let Some(t) = clock_time(&self.engine, &event) {
-            self.now = self.now.max(t);
+            self.fx.now = self.fx.now.max(t);
         }
-        let now = self.now;
-        let seq = match self.journal.as_mut() {
+        let now = self.fx.now;
+        let seq = match self.fx.journal.as_mut() {
             Some(j) => j.append_event(now, event.kind(), &event)?,
             None => 0,
         };
         let actions = self.engine.handle(&event);
-        self.proposals.answered(&event);
-        self.apply(now, seq, &actions, true)?;
-        self.record_unused_breath(seq, &event, &actions)?;
+        self.fx.proposals.answered(&event);
+        self.fx.apply(now, seq, &actions, true)?;
+        self.fx.record_unused_breath(seq, &event, &actions)?;
         if matches!(event, Event::Tick { .. }) {
             self.retry_device(now, seq, hooks)?;
         }
@@ -311,13 +320,13 @@ impl<'p> Loop<'p> {
     /// Emit the loop-computed MAP answers and the device's follow-ups.
     fn drain(&mut self, hooks: &mut dyn SessionHooks) -> Result<(), RunError> {
         loop {
-            self.proposals.submit();
-            if let Some(e) = self.proposals.inline_map() {
+            self.fx.proposals.submit();
+            if let Some(e) = self.fx.proposals.inline_map() {
                 self.emit(e, hooks)?;
-            } else if self.follow_ups.is_empty() {
+            } else if self.fx.follow_ups.is_empty() {
                 return Ok(());
             } else {
-                let e = self.follow_ups.remove(0);
+                let e = self.fx.follow_ups.remove(0);
                 self.emit(e, hooks)?;
             }
         }
@@ -325,7 +334,7 @@ impl<'p> Loop<'p> {
 
     /// A simulated-time proposal due by session time `t`, first.
     fn deliver_due(&mut self, t: f64, hooks: &mut dyn SessionHooks) -> Result<(), RunError> {
-        match self.proposals.due(t) {
+        match self.fx.proposals.due(t) {
             Some(answer) => self.answer(answer, hooks),
             None => Ok(()),
         }
@@ -333,7 +342,7 @@ impl<'p> Loop<'p> {
 
     /// A worker's result.
     fn receive(&mut self, r: Received, hooks: &mut dyn SessionHooks) -> Result<(), RunError> {
-        match self.proposals.accept(r) {
+        match self.fx.proposals.accept(r) {
             Some(answer) => self.answer(answer, hooks),
             None => Ok(()),
         }
@@ -350,32 +359,38 @@ impl<'p> Loop<'p> {
         }
     }
 
-    /// Replay journaled events into the engine (not sent to the device;
-    /// derived rows recorded again, see the module documentation).
+    /// Replay journaled events into the engine through the one journal
+    /// replay ([`crate::journal_replay`]): not sent to the device, derived
+    /// rows recorded again (see the module documentation). `each` sees
+    /// every event before the engine handles it (the clock and the source
+    /// follow the journal).
     fn replay(
         &mut self,
         events: &[(u64, Event)],
         hooks: &mut dyn SessionHooks,
-        mut each: impl FnMut(&mut Self, &Event) -> Result<(), RunError>,
+        each: impl FnMut(&Engine, &mut Effects<'p>, &Event) -> Result<(), RunError>,
     ) -> Result<(), RunError> {
         if events.is_empty() {
             return Ok(());
         }
-        if let Some(j) = self.journal.as_mut() {
+        if let Some(j) = self.fx.journal.as_mut() {
             j.begin_batch()?;
         }
-        for (seq, ev) in events {
-            each(self, ev)?;
-            if let Some(t) = clock_time(&self.engine, ev) {
-                self.now = self.now.max(t);
-            }
-            let actions = self.engine.handle(ev);
-            self.proposals.answered(ev);
-            self.apply(self.now, *seq, &actions, false)?;
-            self.record_unused_breath(*seq, ev, &actions)?;
-            hooks.observe(&self.engine, ev, &actions, false);
+        let mut resume = Resume {
+            fx: &mut self.fx,
+            hooks: &mut *hooks,
+            each,
+            error: None,
+        };
+        replay_events(
+            &mut self.engine,
+            events.iter().map(|(s, e)| (*s, e)),
+            &mut resume,
+        );
+        if let Some(e) = resume.error {
+            return Err(e);
         }
-        if let Some(j) = self.journal.as_mut() {
+        if let Some(j) = self.fx.journal.as_mut() {
             j.commit_batch()?;
         }
         // Killed while a MAP proposal was being computed: it is asked for
@@ -383,12 +398,132 @@ impl<'p> Loop<'p> {
         hooks.notice(&format!(
             "resumed: {} journaled events replayed, session time {:.1} s, phase {:?}",
             events.len(),
-            self.now,
+            self.fx.now,
             self.engine.phase()
         ));
         Ok(())
     }
 
+    /// While the engine waits for the device after a fault, retry zero
+    /// assistance (on every tick). A delivery becomes a
+    /// [`Event::DeviceAck`]; a failure is journaled and shown, without a
+    /// new alarm.
+    fn retry_device(
+        &mut self,
+        t: f64,
+        seq: u64,
+        hooks: &mut dyn SessionHooks,
+    ) -> Result<(), RunError> {
+        if !self.engine.wants_device_ack() || !self.fx.follow_ups.is_empty() {
+            return Ok(());
+        }
+        let command = DeviceCommand::ZeroAssistance;
+        match self.fx.device.send(&command) {
+            Ok(_) => {
+                if let Some(s) = self.fx.stream.as_mut() {
+                    s.set_device(t, &command);
+                }
+                self.fx.follow_ups.push(Event::DeviceAck { time_s: t });
+                self.fx.journal_command(t, seq, &command, true, None)
+            }
+            Err(e) => {
+                hooks.notice(&format!("device retry failed: {e}"));
+                self.fx.journal_command(t, seq, &command, false, Some(e))
+            }
+        }
+    }
+
+    /// The command the engine believes the device has (for a resume).
+    fn current_command(&self) -> DeviceCommand {
+        self.engine
+            .snapshot()
+            .current
+            .and_then(|c| if c.held.is_some() { None } else { c.setting })
+            .and_then(|x| ProfileParams::from_slice(&x).ok())
+            .map(DeviceCommand::Assist)
+            .unwrap_or(DeviceCommand::ZeroAssistance)
+    }
+
+    /// After a replay: put the device where the engine believes it is.
+    fn resend_current(&mut self, hooks: &mut dyn SessionHooks) {
+        let cmd = self.current_command();
+        if let Err(e) = self.fx.device.send(&cmd) {
+            hooks.notice(&format!(
+                "re-sending the device command after resume failed: {e}"
+            ));
+        }
+    }
+
+    /// The summary at the end, and close the journal.
+    fn finish(mut self, journal: Option<&Path>) -> Result<Summary, RunError> {
+        let summary = self
+            .engine
+            .summary()
+            .cloned()
+            .ok_or_else(|| RunError::Resume {
+                path: journal.map(Path::to_path_buf).unwrap_or_default(),
+                why: "the session ended without a summary".into(),
+            })?;
+        if let Some(j) = self.fx.journal.take() {
+            j.close()?;
+        }
+        Ok(summary)
+    }
+}
+
+/// The resume's observer of the journal replay: the derived rows, the
+/// proposal requests, the virtual subject's device, the hooks (not live).
+struct Resume<'a, 'p, F> {
+    fx: &'a mut Effects<'p>,
+    hooks: &'a mut dyn SessionHooks,
+    each: F,
+    /// The first failure; it ends the replay.
+    error: Option<RunError>,
+}
+
+impl<'p, F> Resume<'_, 'p, F> {
+    fn fail(&mut self, r: Result<(), RunError>) -> ControlFlow<()> {
+        match r {
+            Ok(()) => ControlFlow::Continue(()),
+            Err(e) => {
+                self.error = Some(e);
+                ControlFlow::Break(())
+            }
+        }
+    }
+}
+
+impl<'p, F> ReplayObserver for Resume<'_, 'p, F>
+where
+    F: FnMut(&Engine, &mut Effects<'p>, &Event) -> Result<(), RunError>,
+{
+    fn before(&mut self, engine: &Engine, _: u64, event: &Event) -> ControlFlow<()> {
+        let r = (self.each)(engine, self.fx, event);
+        if let Some(t) = clock_time(engine, event) {
+            self.fx.now = self.fx.now.max(t);
+        }
+        self.fail(r)
+    }
+
+    fn after(
+        &mut self,
+        engine: &Engine,
+        seq: u64,
+        event: &Event,
+        actions: &[Action],
+    ) -> ControlFlow<()> {
+        self.fx.proposals.answered(event);
+        let now = self.fx.now;
+        let r = self
+            .fx
+            .apply(now, seq, actions, false)
+            .and_then(|()| self.fx.record_unused_breath(seq, event, actions));
+        self.hooks.observe(engine, event, actions, false);
+        self.fail(r)
+    }
+}
+
+impl Effects<'_> {
     /// Apply the effects of `actions` (at session time `t`).
     fn apply(&mut self, t: f64, seq: u64, actions: &[Action], live: bool) -> Result<(), RunError> {
         for a in actions {
@@ -455,35 +590,6 @@ impl<'p> Loop<'p> {
             })?;
         }
         Ok(())
-    }
-
-    /// While the engine waits for the device after a fault, retry zero
-    /// assistance (on every tick). A delivery becomes a
-    /// [`Event::DeviceAck`]; a failure is journaled and shown, without a
-    /// new alarm.
-    fn retry_device(
-        &mut self,
-        t: f64,
-        seq: u64,
-        hooks: &mut dyn SessionHooks,
-    ) -> Result<(), RunError> {
-        if !self.engine.wants_device_ack() || !self.follow_ups.is_empty() {
-            return Ok(());
-        }
-        let command = DeviceCommand::ZeroAssistance;
-        match self.device.send(&command) {
-            Ok(_) => {
-                if let Some(s) = self.stream.as_mut() {
-                    s.set_device(t, &command);
-                }
-                self.follow_ups.push(Event::DeviceAck { time_s: t });
-                self.journal_command(t, seq, &command, true, None)
-            }
-            Err(e) => {
-                hooks.notice(&format!("device retry failed: {e}"));
-                self.journal_command(t, seq, &command, false, Some(e))
-            }
-        }
     }
 
     /// A breath the filter accepted but no evaluation used (between
@@ -575,43 +681,6 @@ impl<'p> Loop<'p> {
         }
         Ok(())
     }
-
-    /// The command the engine believes the device has (for a resume).
-    fn current_command(&self) -> DeviceCommand {
-        self.engine
-            .snapshot()
-            .current
-            .and_then(|c| if c.held.is_some() { None } else { c.setting })
-            .and_then(|x| ProfileParams::from_slice(&x).ok())
-            .map(DeviceCommand::Assist)
-            .unwrap_or(DeviceCommand::ZeroAssistance)
-    }
-
-    /// After a replay: put the device where the engine believes it is.
-    fn resend_current(&mut self, hooks: &mut dyn SessionHooks) {
-        let cmd = self.current_command();
-        if let Err(e) = self.device.send(&cmd) {
-            hooks.notice(&format!(
-                "re-sending the device command after resume failed: {e}"
-            ));
-        }
-    }
-
-    /// The summary at the end, and close the journal.
-    fn finish(mut self, journal: Option<&Path>) -> Result<Summary, RunError> {
-        let summary = self
-            .engine
-            .summary()
-            .cloned()
-            .ok_or_else(|| RunError::Resume {
-                path: journal.map(Path::to_path_buf).unwrap_or_default(),
-                why: "the session ended without a summary".into(),
-            })?;
-        if let Some(j) = self.journal.take() {
-            j.close()?;
-        }
-        Ok(summary)
-    }
 }
 
 /// Run a session: the breaths of `source` (the virtual subject for
@@ -689,7 +758,7 @@ pub fn run_session(
         }
         lp.drain(hooks)?;
         let r = rt.block_on(session::drive(&mut lp, &mut breaths, &mut clock, hooks));
-        if lp.proposals.mcmc_in_progress() {
+        if lp.fx.proposals.mcmc_in_progress() {
             hooks.notice("waiting for the background proposal in progress to finish");
         }
         r?;
@@ -737,3 +806,6 @@ pub const DEFAULT_JOURNAL: &str = "hilbo-session.sqlite";
 pub fn journal_exists(path: &Path) -> bool {
     path.exists()
 }
+
+#[cfg(test)]
+mod tests;

@@ -87,7 +87,7 @@ use crate::clock::{CartClock, CartStep, SimClock, Speed};
 use crate::engine::{Admission, Engine, Event, MAX_CART_TIME_S, OperatorCommand, Phase};
 use crate::source::{ExternalSource, SourceItem, SourceSpec};
 
-use super::{Loop, RunError, SessionHooks, clock_time};
+use super::{Effects, Loop, RunError, SessionHooks, clock_time};
 
 /// The longest wall-clock wait between two polls of the operator.
 pub const POLL: Duration = Duration::from_millis(50);
@@ -140,10 +140,10 @@ impl Breaths {
     }
 
     /// Follow a replayed event (before the engine handles it).
-    fn replayed(&mut self, lp: &mut Loop<'_>, ev: &Event) -> Result<(), RunError> {
+    fn replayed(&mut self, fx: &mut Effects<'_>, ev: &Event) -> Result<(), RunError> {
         match (self, ev) {
             (Breaths::Virtual { journal }, Event::Breath { time_s, .. }) => {
-                if let Some(stream) = lp.stream.as_mut() {
+                if let Some(stream) = fx.stream.as_mut() {
                     let b = stream.next_breath();
                     if b.time_s.to_bits() != time_s.to_bits() {
                         return Err(RunError::Resume {
@@ -314,7 +314,7 @@ pub(super) async fn drive(
     open(breaths, hooks).await?;
     if let Clock::Simulated(s) = clock {
         s.clock =
-            Some(SimClock::new(lp.now, s.speed).map_err(|e| RunError::Subject(e.to_string()))?);
+            Some(SimClock::new(lp.fx.now, s.speed).map_err(|e| RunError::Subject(e.to_string()))?);
         if !s.started {
             s.started = true;
             let start = Event::Start {
@@ -326,8 +326,8 @@ pub(super) async fn drive(
         }
     }
     while lp.engine.phase() != Phase::Done {
-        lp.proposals.submit();
-        while let Some(r) = lp.proposals.try_recv() {
+        lp.fx.proposals.submit();
+        while let Some(r) = lp.fx.proposals.try_recv() {
             lp.receive(r, hooks)?;
         }
         if lp.engine.phase() == Phase::Done {
@@ -338,7 +338,7 @@ pub(super) async fn drive(
         let mut commanded = false;
         while let Some(command) = hooks.poll_command() {
             commanded = true;
-            let time_s = clock.command_time(lp.now, at);
+            let time_s = clock.command_time(lp.fx.now, at);
             lp.emit_all(Event::Command { time_s, command }, hooks)?;
         }
         if commanded {
@@ -353,10 +353,10 @@ pub(super) async fn drive(
             let now = Instant::now();
             if due > now {
                 let slice = (due - now).min(POLL);
-                if lp.proposals.has_workers() {
+                if lp.fx.proposals.has_workers() {
                     tokio::select! {
                         biased;
-                        r = lp.proposals.recv() => lp.receive(r, hooks)?,
+                        r = lp.fx.proposals.recv() => lp.receive(r, hooks)?,
                         _ = tokio::time::sleep(slice) => {}
                     }
                 } else {
@@ -369,11 +369,11 @@ pub(super) async fn drive(
             Step::VirtualBreath(t) => {
                 if let Clock::Simulated(s) = clock {
                     if let Some(c) = s.clock.as_mut() {
-                        c.arrive(lp.now.max(t));
+                        c.arrive(lp.fx.now.max(t));
                     }
                 }
                 lp.deliver_due(t, hooks)?;
-                let Some(stream) = lp.stream.as_mut() else {
+                let Some(stream) = lp.fx.stream.as_mut() else {
                     break;
                 };
                 let b = stream.next_breath();
@@ -388,7 +388,7 @@ pub(super) async fn drive(
                 if let Clock::Simulated(s) = clock {
                     s.next_tick += s.tick_s;
                     if let Some(c) = s.clock.as_mut() {
-                        c.arrive(lp.now.max(t));
+                        c.arrive(lp.fx.now.max(t));
                     }
                 }
                 scheduled(lp, clock, Event::Tick { time_s: t }, hooks)?;
@@ -403,7 +403,7 @@ pub(super) async fn drive(
             Step::Ended => {
                 hooks.notice("the breath file ended: the session is stopped");
                 let stop = Event::Command {
-                    time_s: lp.now,
+                    time_s: lp.fx.now,
                     command: OperatorCommand::Stop,
                 };
                 lp.emit_all(stop, hooks)?;
@@ -416,10 +416,10 @@ pub(super) async fn drive(
                 let Some(source) = x.source.as_mut() else {
                     break;
                 };
-                let workers = lp.proposals.has_workers();
+                let workers = lp.fx.proposals.has_workers();
                 let item = tokio::select! {
                     biased;
-                    r = lp.proposals.recv(), if workers => {
+                    r = lp.fx.proposals.recv(), if workers => {
                         lp.receive(r, hooks)?;
                         continue;
                     }
@@ -451,9 +451,9 @@ pub(super) fn replay(
     clock: &mut Clock,
     hooks: &mut dyn SessionHooks,
 ) -> Result<(), RunError> {
-    lp.replay(events, hooks, |lp, ev| {
-        clock.replayed(&lp.engine, ev);
-        breaths.replayed(lp, ev)
+    lp.replay(events, hooks, |engine, fx, ev| {
+        clock.replayed(engine, ev);
+        breaths.replayed(fx, ev)
     })?;
     if let Breaths::External(x) = breaths {
         if !x.is_file {
@@ -498,13 +498,17 @@ fn next_step(
 ) -> (Step, Option<f64>, Option<Instant>) {
     match (breaths, clock) {
         (Breaths::Virtual { .. }, Clock::Simulated(s)) => {
-            let tb = lp.stream.as_ref().map_or(f64::INFINITY, |s| s.peek_time());
+            let tb = lp
+                .fx
+                .stream
+                .as_ref()
+                .map_or(f64::INFINITY, |s| s.peek_time());
             let (step, t) = if tb <= s.next_tick {
                 (Step::VirtualBreath(tb), tb)
             } else {
                 (Step::SimTick(s.next_tick), s.next_tick)
             };
-            let due = s.clock.as_ref().and_then(|c| c.deadline(lp.now.max(t)));
+            let due = s.clock.as_ref().and_then(|c| c.deadline(lp.fx.now.max(t)));
             (step, Some(t), due)
         }
         (Breaths::External(x), _) => match x.held.front() {
