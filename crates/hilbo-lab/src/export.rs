@@ -115,55 +115,6 @@ pub struct ExportHeader {
     pub wal: WalState,
 }
 
-/// A finished evaluation.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ExportEvaluation {
-    /// Index (0, 1, ...).
-    pub index: usize,
-    /// Phase.
-    pub phase: Phase,
-    /// The setting (empty: zero assistance).
-    pub setting: Vec<f64>,
-    /// Who chose it.
-    pub proposer: Proposer,
-    /// Start (s, session time of the last parameter change).
-    pub start_s: f64,
-    /// End (s).
-    pub end_s: f64,
-    /// Accepted breaths used.
-    pub breaths: usize,
-    /// Final estimate's mean, if any breath was used.
-    pub mean: Option<f64>,
-    /// Final estimate's variance.
-    pub variance: Option<f64>,
-    /// Last statistic of the stopping rule.
-    pub statistic: Option<f64>,
-    /// Why it ended (written `threshold`, `max_breaths`, `max_seconds`,
-    /// `rule_error`, `skipped`, `budget`, `stopped`, `duration`).
-    pub reason: StopReason,
-    /// Whether it was told to the optimiser.
-    pub told: bool,
-}
-
-impl From<&EvaluationRecord> for ExportEvaluation {
-    fn from(e: &EvaluationRecord) -> Self {
-        Self {
-            index: e.index,
-            phase: e.phase,
-            setting: e.setting.clone(),
-            proposer: e.proposer,
-            start_s: e.start_s,
-            end_s: e.end_s,
-            breaths: e.breaths,
-            mean: e.estimate.map(|x| x.mean()),
-            variance: e.estimate.map(|x| x.variance()),
-            statistic: e.statistic,
-            reason: e.reason,
-            told: e.told,
-        }
-    }
-}
-
 /// A proposal of the next setting.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ExportProposal {
@@ -278,8 +229,12 @@ pub struct SessionExport {
     pub journal: ExportHeader,
     /// Whether the session finished (a summary was journaled).
     pub finished: bool,
-    /// The finished evaluations, in order.
-    pub evaluations: Vec<ExportEvaluation>,
+    /// The finished evaluations, in order: the engine's records, written
+    /// with the final estimate as `mean` and `variance` (`index`, `phase`,
+    /// `setting`, `proposer`, `start_s`, `end_s`, `breaths`, `mean`,
+    /// `variance`, `statistic`, `reason`, `told`).
+    #[serde(with = "flat_evaluations")]
+    pub evaluations: Vec<EvaluationRecord>,
     /// The proposals, in order.
     pub proposals: Vec<ExportProposal>,
     /// The final summary (`None` for an unfinished session).
@@ -303,6 +258,8 @@ pub struct SessionExport {
     /// The journaled experiment config.
     pub config: ExperimentConfig,
 }
+
+mod flat_evaluations;
 
 fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
@@ -339,8 +296,6 @@ impl SessionExport {
             .into_iter()
             .map(|r| r.payload)
             .collect();
-        let evaluations: Vec<ExportEvaluation> =
-            records.iter().map(ExportEvaluation::from).collect();
         let mut proposals = match_proposals(
             journal
                 .proposals::<Action>()?
@@ -493,7 +448,7 @@ impl SessionExport {
         Ok(Self {
             journal: header,
             finished: summary.is_some(),
-            evaluations,
+            evaluations: records,
             proposals,
             summary,
             partial_summary,
@@ -558,8 +513,8 @@ impl SessionExport {
                 e.start_s.to_string(),
                 e.end_s.to_string(),
                 e.breaths.to_string(),
-                num(e.mean),
-                num(e.variance),
+                num(e.estimate.map(|x| x.mean())),
+                num(e.estimate.map(|x| x.variance())),
                 num(e.statistic),
                 e.reason.to_string(),
                 e.told.to_string(),
