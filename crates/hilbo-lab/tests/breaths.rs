@@ -232,3 +232,29 @@ fn cosmed_xlsx_errors() {
         BreathsError::NotThisFormat { .. }
     ));
 }
+
+#[test]
+fn omnia_text_is_detected_and_read_like_the_live_source_reads_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = "ID\tS-017\nName\tt\tVO2\tVCO2\tMarker\n\th:mm:ss\tL/min\tL/min\t\n\
+                \t0:00:02\t1,01\t0,86\t\n\t0:00:04.5\t1,02\t0,87\tA\n\t0:00:07\t?\t0,87\t\n";
+    let p = write(dir.path(), "omnia.txt", text);
+    assert_eq!(detect_format(&p).unwrap(), BreathFormat::CosmedText);
+    let r = read_breaths(&p, None).unwrap();
+    assert_eq!(r.format, BreathFormat::CosmedText);
+    let b = &r.breaths;
+    assert_eq!(b.len(), 2);
+    assert_eq!(
+        (b[0].time_s, b[0].vo2_ml_min, b[0].vco2_ml_min),
+        (2.0, 1010.0, 860.0)
+    );
+    assert_eq!((b[1].time_s, b[1].marker.as_deref()), (4.5, Some("A")));
+    assert_eq!(r.rejected.len(), 1);
+    assert_eq!(r.rejected[0].row, 6);
+    assert!(r.rejected[0].reason.contains("VO2"), "{:?}", r.rejected);
+    let p = write(dir.path(), "none.txt", "t\tVO2\tVCO2\n");
+    assert!(matches!(
+        read_breaths(&p, Some(BreathFormat::CosmedText)).unwrap_err(),
+        BreathsError::Empty { .. }
+    ));
+}

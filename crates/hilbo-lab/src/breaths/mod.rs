@@ -1,6 +1,6 @@
 //! Reading recorded breaths from metabolic-cart exports.
 //!
-//! Three formats are read into [`Breath`]s (time in s, VO2 and VCO2 in
+//! Four formats are read into [`Breath`]s (time in s, VO2 and VCO2 in
 //! mL/min, an optional marker):
 //!
 //! - **breaths CSV** ([`read_csv`]): the line format of a live session
@@ -28,10 +28,18 @@
 //!   2400 export as read by public analysis code; files whose VO2 is already
 //!   above 100 are taken as mL/min.)
 //!
+//! - **COSMED Omnia text** ([`read_cosmed_text`]): the same breath table as
+//!   delimited text, as Omnia's real-time output writes it (see
+//!   [`rows::OmniaRows`] for the layout assumed).
+//!
+//! The cart tables are decoded row by row by [`rows`], the same decoders
+//! the live sources `parvo-live:` and `cosmed-live:` use as the cart
+//! writes the file.
+//!
 //! [`read_breaths`] picks the reader from the file's content (a zip
 //! signature is an xlsx workbook; a text file whose first line names
 //! `time_s` is a breaths CSV; one with a `TIME` header row is a Parvo
-//! export).
+//! export; one with a `t`, `VO2`, `VCO2` header row is Omnia text).
 //!
 //! # One rejection policy
 //!
@@ -58,14 +66,17 @@
 //! with a marker.
 
 mod cosmed;
+mod cosmed_text;
 mod csv_format;
 mod parvo;
+pub mod rows;
 
 use std::path::{Path, PathBuf};
 
 use hilbo_core::estimate::Breath;
 
 pub use cosmed::{MAX_XLSX_CELLS, read_cosmed_xlsx};
+pub use cosmed_text::{parse_cosmed_text, read_cosmed_text};
 pub use csv_format::{parse_csv, read_csv};
 pub use parvo::{parse_parvo_csv, read_parvo_csv};
 
@@ -214,6 +225,33 @@ pub enum BreathsError {
     },
 }
 
+/// The end of a whole-file table read: an error when the header never
+/// came (`column` names what it must hold) or no row was a breath.
+pub(crate) fn table_read(
+    path: &Path,
+    format: BreathFormat,
+    has_header: bool,
+    column: &'static str,
+    breaths: Vec<Breath>,
+    rejected: Vec<RejectedRow>,
+) -> Result<BreathRecording, BreathsError> {
+    if !has_header {
+        return Err(BreathsError::MissingColumn {
+            path: path.to_path_buf(),
+            column,
+            found: "no row with all three".into(),
+        });
+    }
+    if breaths.is_empty() {
+        return Err(BreathsError::empty(path, &rejected));
+    }
+    Ok(BreathRecording {
+        format,
+        breaths,
+        rejected,
+    })
+}
+
 impl BreathsError {
     /// [`BreathsError::Empty`] with the first rejected row, if any.
     pub(crate) fn empty(path: &Path, rejected: &[RejectedRow]) -> Self {
@@ -243,6 +281,8 @@ pub enum BreathFormat {
     CosmedXlsx,
     /// Parvo Medics TrueOne 2400 CSV export.
     ParvoCsv,
+    /// COSMED Omnia breath table as delimited text (its real-time output).
+    CosmedText,
 }
 
 impl BreathFormat {
@@ -252,6 +292,7 @@ impl BreathFormat {
             BreathFormat::Csv => "breaths CSV (time_s,vo2_ml_min,vco2_ml_min[,marker])",
             BreathFormat::CosmedXlsx => "COSMED Omnia xlsx",
             BreathFormat::ParvoCsv => "Parvo TrueOne CSV",
+            BreathFormat::CosmedText => "COSMED Omnia text",
         }
     }
 }
@@ -344,8 +385,11 @@ pub fn detect_format(path: &Path) -> Result<BreathFormat, BreathsError> {
     {
         return Ok(BreathFormat::Csv);
     }
-    if parvo::find_header(&text).is_some() {
+    if parvo::has_header(&text) {
         return Ok(BreathFormat::ParvoCsv);
+    }
+    if cosmed_text::has_header(&text) {
+        return Ok(BreathFormat::CosmedText);
     }
     if csv_format::looks_like_lines(&text) {
         return Ok(BreathFormat::Csv);
@@ -354,10 +398,11 @@ pub fn detect_format(path: &Path) -> Result<BreathFormat, BreathsError> {
         path: path.to_path_buf(),
         expected: "breath",
         detail: format!(
-            "no supported layout recognised: expected a {}, a {} or a {}",
+            "no supported layout recognised: expected a {}, a {}, a {} or a {}",
             BreathFormat::Csv.name(),
             BreathFormat::CosmedXlsx.name(),
-            BreathFormat::ParvoCsv.name()
+            BreathFormat::ParvoCsv.name(),
+            BreathFormat::CosmedText.name()
         ),
     })
 }
@@ -378,6 +423,7 @@ pub fn read_breaths(
         BreathFormat::Csv => read_csv(path),
         BreathFormat::CosmedXlsx => read_cosmed_xlsx(path),
         BreathFormat::ParvoCsv => read_parvo_csv(path),
+        BreathFormat::CosmedText => read_cosmed_text(path),
     }
 }
 

@@ -1,24 +1,17 @@
 //! The Parvo Medics TrueOne 2400 CSV export (layout in the module docs of
-//! [`super`]).
+//! [`super`]), read whole with the row decoder [`ParvoRows`] that the live
+//! source `parvo-live:` reads row by row.
 
 use std::path::Path;
 
 use hilbo_core::estimate::Breath;
 
+use super::rows::{ParvoRows, RowOutcome, parvo_minutes, squish};
 use super::{
-    BreathFormat, BreathRecording, BreathsError, MAX_ROWS, RejectedRow, median, parse_clock,
-    read_text,
+    BreathFormat, BreathRecording, BreathsError, MAX_ROWS, RejectedRow, read_text, table_read,
 };
 
 const EXPECTED: &str = "Parvo TrueOne CSV";
-
-/// Letters, digits and `.` only: `"VO2 "` and `"VO2"` compare equal, `"VO2/kg"`
-/// becomes `"VO2kg"`.
-fn squish(cell: &str) -> String {
-    cell.chars()
-        .filter(|c| c.is_ascii_alphanumeric() || *c == '.')
-        .collect()
-}
 
 /// A row: its 1-based line and its trimmed cells, or the CSV layer's
 /// message for a row it could not read.
@@ -54,29 +47,18 @@ fn rows(text: &str) -> Vec<Row> {
     out
 }
 
-/// The header row: its position among the rows and the columns of `TIME`,
-/// `VO2`, `VCO2`.
-pub(super) fn find_header(text: &str) -> Option<(usize, usize, usize, usize)> {
-    header_in(&rows(text))
-}
+/// Rows searched for the header row when detecting the format.
+const HEADER_SEARCH_ROWS: usize = 200;
 
-fn header_in(rows: &[Row]) -> Option<(usize, usize, usize, usize)> {
-    for (k, (_, cells)) in rows.iter().enumerate().take(200) {
-        let Ok(cells) = cells else { continue };
-        let sq: Vec<String> = cells.iter().map(|c| squish(c)).collect();
-        let pos = |name: &str| sq.iter().position(|c| c == name);
-        if let (Some(t), Some(o), Some(c)) = (pos("TIME"), pos("VO2"), pos("VCO2")) {
-            return Some((k, t, o, c));
-        }
-    }
-    None
-}
-
-fn parse_minutes(cell: &str) -> Option<f64> {
-    if cell.contains(':') {
-        return parse_clock(cell);
-    }
-    cell.parse::<f64>().ok().map(|m| m * 60.0)
+/// Whether `text` has a Parvo header row (`TIME`, `VO2`, `VCO2`) in its
+/// first rows.
+pub(super) fn has_header(text: &str) -> bool {
+    let mut decoder = ParvoRows::new();
+    rows(text)
+        .iter()
+        .take(HEADER_SEARCH_ROWS)
+        .filter_map(|(_, cells)| cells.as_ref().ok())
+        .any(|cells| decoder.row(cells) == RowOutcome::Header)
 }
 
 /// Read a Parvo TrueOne CSV export.
@@ -96,18 +78,11 @@ pub fn read_parvo_csv(path: &Path) -> Result<BreathRecording, BreathsError> {
 /// As [`read_parvo_csv`].
 pub fn parse_parvo_csv(text: &str, path: &Path) -> Result<BreathRecording, BreathsError> {
     let rows = rows(text);
-    let Some((hk, it, io2, ico2)) = header_in(&rows) else {
-        return Err(BreathsError::MissingColumn {
-            path: path.to_path_buf(),
-            column: "TIME, VO2 and VCO2 (a header row)",
-            found: "no row with all three".into(),
-        });
-    };
+    let mut decoder = ParvoRows::new();
     let mut breaths = Vec::new();
     let mut rejected = Vec::new();
-    let mut started = false;
     let mut end = rows.len();
-    for (k, (line, cells)) in rows.iter().enumerate().skip(hk + 1) {
+    for (k, (line, cells)) in rows.iter().enumerate() {
         if breaths.len() + rejected.len() >= MAX_ROWS {
             return Err(BreathsError::TooLarge {
                 path: path.to_path_buf(),
@@ -119,7 +94,7 @@ pub fn parse_parvo_csv(text: &str, path: &Path) -> Result<BreathRecording, Breat
         let cells = match cells {
             Ok(cells) => cells,
             Err(message) => {
-                if started {
+                if !breaths.is_empty() || !rejected.is_empty() {
                     rejected.push(RejectedRow {
                         row: *line as u64,
                         text: String::new(),
@@ -129,45 +104,28 @@ pub fn parse_parvo_csv(text: &str, path: &Path) -> Result<BreathRecording, Breat
                 continue;
             }
         };
-        let cell = |i: usize| cells.get(i).map(String::as_str).unwrap_or("");
-        let reject = |column: &str, value: &str, expected: &str| RejectedRow {
-            row: *line as u64,
-            text: cells.join(","),
-            reason: format!("column {column}: `{value}` is not {expected}"),
-        };
-        let tcell = cell(it);
-        if tcell.is_empty() {
-            if started {
+        match decoder.row(cells) {
+            RowOutcome::Breath(b) => breaths.push(b),
+            RowOutcome::Rejected(reason) => rejected.push(RejectedRow {
+                row: *line as u64,
+                text: cells.join(","),
+                reason: reason.to_string(),
+            }),
+            RowOutcome::End => {
                 end = k;
                 break;
             }
-            continue;
-        }
-        let Some(t) = parse_minutes(tcell).filter(|t| t.is_finite()) else {
-            if started {
-                rejected.push(reject("TIME", tcell, "a time in minutes"));
-            }
-            continue; // before the first breath: qualifier or unit rows
-        };
-        started = true;
-        let num = |i: usize| cell(i).parse::<f64>().ok().filter(|v| v.is_finite());
-        match (num(io2), num(ico2)) {
-            (Some(vo2), Some(vco2)) => breaths.push(Breath::new(t, vo2, vco2)),
-            (None, _) => rejected.push(reject("VO2", cell(io2), "a finite number")),
-            (_, None) => rejected.push(reject("VCO2", cell(ico2), "a finite number")),
+            RowOutcome::Skip | RowOutcome::Header => {}
         }
     }
-    if breaths.is_empty() {
-        return Err(BreathsError::empty(path, &rejected));
-    }
-    // VO2 in L/min (STPD) unless the values are already in mL/min.
-    let m = median(breaths.iter().map(|b| b.vo2_ml_min)).unwrap_or(0.0);
-    if m < 100.0 {
-        for b in &mut breaths {
-            b.vo2_ml_min *= 1000.0;
-            b.vco2_ml_min *= 1000.0;
-        }
-    }
+    let mut recording = table_read(
+        path,
+        BreathFormat::ParvoCsv,
+        decoder.has_header(),
+        "TIME, VO2 and VCO2 (a header row)",
+        breaths,
+        rejected,
+    )?;
     // Events after the table become markers.
     let mut events: Vec<(f64, String)> = Vec::new();
     let mut in_events = false;
@@ -179,19 +137,15 @@ pub fn parse_parvo_csv(text: &str, path: &Path) -> Result<BreathRecording, Breat
             continue;
         }
         if in_events {
-            if let (Some(t), Some(text)) = (parse_minutes(first), cells.get(1)) {
+            if let (Some(t), Some(text)) = (parvo_minutes(first), cells.get(1)) {
                 if !text.is_empty() {
                     events.push((t, text.clone()));
                 }
             }
         }
     }
-    mark_events(&mut breaths, events);
-    Ok(BreathRecording {
-        format: BreathFormat::ParvoCsv,
-        breaths,
-        rejected,
-    })
+    mark_events(&mut recording.breaths, events);
+    Ok(recording)
 }
 
 /// Each event marks the first breath (in time) at or after its time that

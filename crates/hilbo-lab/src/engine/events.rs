@@ -73,6 +73,14 @@ pub enum Event {
         /// Why.
         reason: String,
     },
+    /// The breath source changed under the session (a live cart file was
+    /// replaced, truncated or rewritten, a newer file appeared, a read
+    /// failed or recovered): journaled and raised as
+    /// [`AlarmKind::SourceChanged`](super::AlarmKind::SourceChanged).
+    SourceChanged {
+        /// What happened and what the source did.
+        message: String,
+    },
     /// The clock.
     Tick {
         /// Session time (s).
@@ -154,6 +162,7 @@ impl Event {
             Event::Start { .. } => "start",
             Event::Breath { .. } => "breath",
             Event::Malformed { .. } => "malformed",
+            Event::SourceChanged { .. } => "source_changed",
             Event::Tick { .. } => "tick",
             Event::Command { .. } => "command",
             Event::DeviceAck { .. } => "device_ack",

@@ -410,6 +410,9 @@ impl Engine {
                 vco2_ml_min,
             } => self.on_breath(*time_s, *vo2_ml_min, *vco2_ml_min, &mut out),
             Event::Malformed { .. } => self.malformed += 1,
+            Event::SourceChanged { message } => {
+                self.alarm(AlarmKind::SourceChanged, message.clone(), &mut out);
+            }
             Event::Tick { .. } => self.on_tick(&mut out),
             Event::Command { command, .. } => self.on_command(command, &mut out),
             Event::DeviceAck { .. } => {

@@ -57,6 +57,9 @@ pub enum AlarmKind {
     /// the break for the one requested at the break's start); no evaluation
     /// runs until it is.
     ProposalLate,
+    /// The breath source changed under the session (see
+    /// [`Event::SourceChanged`](super::Event::SourceChanged)); breaths go on.
+    SourceChanged,
 }
 
 impl AlarmKind {
@@ -72,6 +75,7 @@ impl AlarmKind {
             AlarmKind::ClockJump => "clock_jump",
             AlarmKind::SettingRefused => "setting_refused",
             AlarmKind::ProposalLate => "proposal_late",
+            AlarmKind::SourceChanged => "source_changed",
         }
     }
 }

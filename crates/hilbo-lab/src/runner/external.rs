@@ -362,11 +362,20 @@ impl State {
             return Ok(());
         }
         let mut source = ExternalSource::open(spec).await?;
-        if let ExternalSource::Tcp(t) = &source {
-            hooks.notice(&format!(
+        match &source {
+            ExternalSource::Tcp(t) => hooks.notice(&format!(
                 "listening for breaths on tcp://{}",
                 t.local_addr()
-            ));
+            )),
+            ExternalSource::Live(l) => hooks.notice(&match l.followed_at_open() {
+                Some(file) => format!(
+                    "following {} ({} breath(s) already in it were measured before the session and are not used)",
+                    file.display(),
+                    l.backlog()
+                ),
+                None => format!("waiting for the cart to write to {spec}"),
+            }),
+            _ => {}
         }
         while self.skip > 0 {
             match source.next().await? {
@@ -626,6 +635,15 @@ impl State {
             }
             SourceItem::Disconnected { peer, reason } => {
                 hooks.notice(&format!("cart bridge {peer} disconnected: {reason}"));
+                Ok(())
+            }
+            SourceItem::Changed { message } => {
+                hooks.notice(&message);
+                // Before the first breath there is no session to journal
+                // it in; the notice is all.
+                if self.started {
+                    self.emit(lp, bg, Event::SourceChanged { message }, hooks)?;
+                }
                 Ok(())
             }
         }

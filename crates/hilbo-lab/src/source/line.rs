@@ -150,6 +150,16 @@ pub enum LineError {
         /// The text.
         value: String,
     },
+    /// A cell of a cart export's table that is not what its column holds.
+    #[error("column {column} = `{value}` is not {expected}")]
+    Cell {
+        /// The column, as the cart's header names it (`VO2`, `TIME`, `t`).
+        column: String,
+        /// The cell's text.
+        value: String,
+        /// What was expected (`a finite number`, `a time in minutes`).
+        expected: &'static str,
+    },
     /// The `csv` crate could not read the line.
     #[error("unreadable CSV: {message}")]
     Csv {

@@ -4,11 +4,14 @@
 //! --source virtual            the virtual subject (built by the session runner)
 //! --source tcp://127.0.0.1:P  hilbo listens; a cart bridge connects and sends lines
 //! --source file:PATH          replay of a CSV / JSON-lines recording
+//! --source cosmed-live:DIR    COSMED Omnia's real-time output folder, followed as it grows
+//! --source parvo-live:FILE    the CSV Parvo TrueOne writes as the test runs, followed
 //! ```
 //!
 //! An external source yields [`SourceItem`]s: a breath as the cart reported
 //! it, a line that did not parse (with the line, its number and a precise
-//! [`LineError`]), and for TCP the bridge connecting and disconnecting. The
+//! [`LineError`]), for TCP the bridge connecting and disconnecting, and for
+//! a live cart file the file changing under the reader ([`live`]). The
 //! line format and the parsing rules are in [`line`](mod@line). A source checks only
 //! the transport: text, columns, numbers. Whether a breath is plausible is
 //! decided later by the breath-quality filter.
@@ -26,7 +29,9 @@
 //!   breath respiratory measurements from a metabolic cart).
 
 pub mod file;
+mod follow;
 pub mod line;
+pub mod live;
 pub mod tcp;
 
 use std::fmt;
@@ -40,6 +45,7 @@ use tokio::time::Instant;
 
 pub use file::{FileReplayConfig, FileSource, LineItems, check_header, read_items};
 pub use line::{DEFAULT_MAX_LINE_BYTES, Field, LineError, LineParser, LineSplitter, RawLine};
+pub use live::{LiveConfig, LiveFormat, LiveSource};
 pub use tcp::{TcpSource, TcpSourceConfig};
 
 use crate::clock::Speed;
@@ -82,6 +88,13 @@ pub enum SourceItem {
         /// Why, in words.
         reason: String,
     },
+    /// A live cart file changed under the reader (replaced, truncated,
+    /// rewritten, a newer file in the folder, a read error and its end);
+    /// what happened and what the source did, in words.
+    Changed {
+        /// The report.
+        message: String,
+    },
 }
 
 /// Why a source address is malformed.
@@ -89,7 +102,9 @@ pub enum SourceItem {
 #[non_exhaustive]
 pub enum SourceSpecError {
     /// Not one of the known forms.
-    #[error("breath source `{0}` must be `virtual`, `tcp://HOST:PORT` or `file:PATH`")]
+    #[error(
+        "breath source `{0}` must be `virtual`, `tcp://HOST:PORT`, `file:PATH`, `cosmed-live:DIR` or `parvo-live:FILE`"
+    )]
     Unknown(String),
     /// `tcp://` without `:PORT`.
     #[error("breath source `{0}` has no port (expected tcp://127.0.0.1:PORT)")]
@@ -123,8 +138,10 @@ pub enum SourceSpecError {
         /// The address.
         addr: SocketAddr,
     },
-    /// `file:` without a path.
-    #[error("breath source `{0}` has no path (expected file:PATH)")]
+    /// `file:`, `cosmed-live:` or `parvo-live:` without a path.
+    #[error(
+        "breath source `{0}` has no path (expected file:PATH, cosmed-live:DIR or parvo-live:FILE)"
+    )]
     EmptyPath(String),
 }
 
@@ -215,6 +232,8 @@ pub enum SourceSpec {
     Tcp(TcpSourceConfig),
     /// A file replay.
     File(FileReplayConfig),
+    /// A live cart file (COSMED Omnia folder, Parvo CSV).
+    Live(LiveConfig),
 }
 
 impl SourceSpec {
@@ -258,6 +277,22 @@ impl SourceSpec {
                     .with_max_line_bytes(options.max_line_bytes),
             ));
         }
+        for format in [LiveFormat::CosmedDir, LiveFormat::ParvoFile] {
+            if let Some(rest) = t
+                .strip_prefix(format.scheme())
+                .and_then(|r| r.strip_prefix(':'))
+            {
+                let path = rest.strip_prefix("//").unwrap_or(rest);
+                if path.is_empty() {
+                    return Err(SourceSpecError::EmptyPath(t.to_string()));
+                }
+                return Ok(SourceSpec::Live(LiveConfig::new(
+                    format,
+                    path,
+                    options.max_line_bytes,
+                )));
+            }
+        }
         Err(SourceSpecError::Unknown(t.to_string()))
     }
 }
@@ -272,6 +307,7 @@ impl SourceSpec {
     pub fn check_input(&self) -> Result<(), SourceError> {
         match self {
             SourceSpec::File(config) => file::check_file_header(config).map(|_| ()),
+            SourceSpec::Live(config) => config.check(),
             _ => Ok(()),
         }
     }
@@ -290,6 +326,7 @@ impl fmt::Display for SourceSpec {
             SourceSpec::Virtual => f.write_str("virtual"),
             SourceSpec::Tcp(c) => write!(f, "{c}"),
             SourceSpec::File(c) => write!(f, "file:{}", c.path().display()),
+            SourceSpec::Live(c) => write!(f, "{c}"),
         }
     }
 }
@@ -399,6 +436,8 @@ pub enum ExternalSource {
     Tcp(TcpSource),
     /// A file replay.
     File(Box<FileSource>),
+    /// A live cart file.
+    Live(Box<LiveSource>),
 }
 
 impl ExternalSource {
@@ -414,6 +453,9 @@ impl ExternalSource {
             SourceSpec::File(config) => {
                 FileSource::open(config).map(|f| ExternalSource::File(Box::new(f)))
             }
+            SourceSpec::Live(config) => {
+                LiveSource::open(config).map(|f| ExternalSource::Live(Box::new(f)))
+            }
         }
     }
 
@@ -428,6 +470,7 @@ impl ExternalSource {
         match self {
             ExternalSource::Tcp(s) => s.next().await.map(Some),
             ExternalSource::File(s) => s.next().await,
+            ExternalSource::Live(s) => s.next().await,
         }
     }
 
@@ -436,6 +479,7 @@ impl ExternalSource {
         match self {
             ExternalSource::Tcp(s) => s.activity(),
             ExternalSource::File(s) => s.activity(),
+            ExternalSource::Live(s) => s.activity(),
         }
     }
 }

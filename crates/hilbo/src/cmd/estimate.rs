@@ -58,6 +58,8 @@ pub enum FormatArg {
     Cosmed,
     /// Parvo TrueOne CSV export.
     Parvo,
+    /// COSMED Omnia breath table as text (its real-time output).
+    CosmedText,
 }
 
 /// The most accepted breaths `--tune` fits the noise to.
@@ -306,6 +308,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         FormatArg::Csv => Some(BreathFormat::Csv),
         FormatArg::Cosmed => Some(BreathFormat::CosmedXlsx),
         FormatArg::Parvo => Some(BreathFormat::ParvoCsv),
+        FormatArg::CosmedText => Some(BreathFormat::CosmedText),
     };
     let recording = read_breaths(path, format)?;
     let breaths = recording.breaths;

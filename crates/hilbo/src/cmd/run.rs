@@ -36,8 +36,10 @@ pub struct Args {
     resume: Option<PathBuf>,
     /// Breath source: `virtual` (the virtual subject), `tcp://127.0.0.1:PORT`
     /// (a cart bridge sends CSV or JSON lines; port 0: any free port, printed
-    /// on stderr) or `file:PATH` (a replay). Default: `virtual`, or on
-    /// `--resume` the journaled session's source.
+    /// on stderr), `file:PATH` (a replay), `cosmed-live:DIR` (COSMED Omnia's
+    /// real-time output folder, followed as it grows) or `parvo-live:FILE`
+    /// (the CSV Parvo TrueOne writes as the test runs, followed). Default:
+    /// `virtual`, or on `--resume` the journaled session's source.
     #[arg(long)]
     source: Option<String>,
     /// Device: `sim` or `udp://HOST:PORT[?mode=raw|framed]`.
@@ -45,8 +47,8 @@ pub struct Args {
     device: String,
     /// Speed: a factor (`60`, `1` = real time) or `max`. Virtual subject:
     /// the simulated clock (default 60). File replay: the pacing of the
-    /// breaths (default `max`). TCP: how much faster than real time the
-    /// cart runs, for silence detection only (default 1).
+    /// breaths (default `max`). TCP and live cart files: how much faster
+    /// than real time the cart runs, for silence detection only (default 1).
     #[arg(long)]
     speed: Option<String>,
     /// Optimisation budget in minutes (overrides the config's).
@@ -225,7 +227,8 @@ fn plan(args: &Args) -> anyhow::Result<Plan> {
         .clone()
         .or(journaled_source)
         .unwrap_or_else(|| "virtual".into());
-    let default_speed = if source_text.starts_with("tcp://") {
+    let live = ["tcp://", "cosmed-live:", "parvo-live:"];
+    let default_speed = if live.iter().any(|p| source_text.starts_with(p)) {
         "1"
     } else if source_text.starts_with("file:") {
         "max"
