@@ -3,7 +3,8 @@
 //! The Python package `hilbo` (`import hilbo`), a thin layer over the Rust
 //! crates: the ask/tell optimiser (`hilbo_core::optimizer`), the metabolic
 //! estimators (`hilbo_core::estimate`), the stopping rules
-//! (`hilbo_core::stopping`) and the session journal (`hilbo_lab::export`).
+//! (`hilbo_core::stopping`), the session journal (`hilbo_lab::export`) and
+//! the virtual subject of `hilbo run` (`hilbo_lab::virtual_source`).
 //! Every number is computed by the Rust code; this crate converts arguments
 //! (NumPy arrays in and out, keyword arguments overlaid on the Rust configs'
 //! defaults), maps errors to Python exceptions with the Rust messages
@@ -20,6 +21,7 @@ mod estimator;
 mod journal;
 mod optimizer;
 mod stopping;
+mod subject;
 
 /// The compiled part of the `hilbo` package.
 #[pymodule]
@@ -32,6 +34,7 @@ fn _hilbo(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<estimator::PyBreathUpdate>()?;
     m.add_class::<estimator::PyMetabolicEstimator>()?;
     stopping::register(m)?;
+    m.add_class::<subject::PyVirtualSubject>()?;
     m.add_function(wrap_pyfunction!(journal::_read_journal_json, m)?)?;
     Ok(())
 }

@@ -13,7 +13,9 @@ by the same code as the ``hilbo`` command line and a live session:
   stopping rules, with adaptive thresholds (:meth:`StoppingRule.adapt`),
   and :func:`gittins_index`;
 - :func:`read_journal`: a session journal (``hilbo run``) as lists of dicts,
-  or pandas DataFrames.
+  or pandas DataFrames;
+- :class:`VirtualSubject`: the virtual person of ``hilbo run``, a cart to
+  try a loop on.
 
 Bad input raises ``ValueError`` (or ``TypeError``) naming the argument,
 with the message the command line prints; numerical failures raise
@@ -39,6 +41,7 @@ from ._hilbo import (
     SigmaOffset,
     Space,
     StoppingRule,
+    VirtualSubject,
     __version__,
     _read_journal_json,
     gittins_index,
@@ -57,6 +60,7 @@ __all__ = [
     "SigmaOffset",
     "Space",
     "StoppingRule",
+    "VirtualSubject",
     "__version__",
     "gittins_index",
     "read_journal",

@@ -274,4 +274,25 @@ def gittins_index(
 ) -> float:
     """The Gittins index of the Beta state ``(alpha, beta)`` at ``discount``."""
 
+@final
+class VirtualSubject:
+    """The virtual person of ``hilbo run``: six-parameter device space,
+    first-order response, noisy breaths on a simulated clock."""
+
+    def __init__(self, seed: int = 0, *, tau_s: float = 42.0, noise_cv: float = 0.15) -> None: ...
+    @property
+    def space(self) -> Space: ...
+    @property
+    def time_s(self) -> float: ...
+    @property
+    def optimum(self) -> List[float]: ...
+    def set(self, x: Optional[ArrayLike]) -> None:
+        """Send the device ``x`` (or zero assistance with ``None``) from now on."""
+    def breath(self) -> Tuple[float, float, float]:
+        """``(seconds since the last set, VO2, VCO2)`` of the next breath."""
+    def cost(self, x: ArrayLike) -> float:
+        """The true steady-state cost of ``x`` (W)."""
+    def share(self, x: ArrayLike) -> float:
+        """The share of the achievable reduction ``x`` reaches (1 at the optimum)."""
+
 def _read_journal_json(path: Union[str, PathLike[str]]) -> Tuple[str, List[str]]: ...
