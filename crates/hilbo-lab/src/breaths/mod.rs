@@ -68,6 +68,7 @@
 mod cosmed;
 mod cosmed_text;
 mod csv_format;
+pub mod estimate;
 mod parvo;
 pub mod rows;
 

@@ -13,7 +13,9 @@
 //! [`MAX_TUNE_BREATHS`] breaths (the conditions nearest the chosen one
 //! first), so that its time is bounded whatever the file's length.
 //!
-//! The file is read by [`hilbo_lab::breaths`], with the same breath-line
+//! The pipeline is [`hilbo_lab::breaths::estimate`]; this module reads the
+//! arguments, prints and plots. The file is read by [`hilbo_lab::breaths`],
+//! with the same breath-line
 //! parser and rejection policy as `hilbo run --source file:`: a row that
 //! cannot be read is skipped and reported (count, row number and reason, on
 //! standard error, in the text output and in `--json` as `malformed` and
@@ -24,14 +26,13 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::ValueEnum;
-use hilbo_core::Estimate;
 use hilbo_core::estimate::tune::TuneResult;
-use hilbo_core::estimate::{
-    BreathFilter, BreathFilterConfig, EnergyEquation, EnergyPreset, Estimator, EstimatorError,
-    FixedTauLeastSquares, LeastSquaresConfig, MetabolicUkf, MetabolicUkfConfig, QualityReport,
-    Recording, ScalarKalman, ScalarKalmanConfig, TuneConfig, WindowMean, WindowMeanConfig, tune,
+use hilbo_core::estimate::{EnergyEquation, EnergyPreset, MetabolicUkfConfig, TuneConfig, tune};
+use hilbo_lab::breaths::estimate::{
+    ConditionSamples, EstimatorChoice, TracePoint, estimate_condition, select_condition,
+    tuning_recordings,
 };
-use hilbo_lab::breaths::{BreathFormat, Condition, RejectedRow, read_breaths, split_conditions};
+use hilbo_lab::breaths::{BreathFormat, RejectedRow, read_breaths, split_conditions};
 use serde::Serialize;
 
 /// Which estimator to run.
@@ -123,13 +124,6 @@ pub struct Args {
 }
 
 #[derive(Debug, Serialize)]
-struct TracePoint {
-    time_s: f64,
-    mean: f64,
-    variance: f64,
-}
-
-#[derive(Debug, Serialize)]
 struct Tuned {
     measurement_cv: f64,
     drift_cv_per_min: f64,
@@ -161,141 +155,15 @@ struct Output {
     trace: Vec<TracePoint>,
 }
 
-/// The accepted samples `(t since the condition start, power)` of a
-/// condition and the filter's report.
-struct Samples {
-    samples: Vec<(f64, f64)>,
-    report: QualityReport,
-}
-
-fn samples(cond: &Condition, energy: &EnergyEquation) -> anyhow::Result<Samples> {
-    let mut filter = BreathFilter::new(BreathFilterConfig::default())?;
-    let mut out = Vec::new();
-    let mut origin = cond.start_s().filter(|t| t.is_finite());
-    for b in &cond.breaths {
-        if filter.check(b).is_accepted() {
-            let t0 = *origin.get_or_insert(b.time_s);
-            let t = (b.time_s - t0).max(0.0);
-            out.push((t, energy.power(b.vo2_ml_min, b.vco2_ml_min)));
-        }
-    }
-    Ok(Samples {
-        samples: out,
-        report: filter.report().clone(),
-    })
-}
-
-/// The recordings `--tune` fits to: the conditions other than `k`, nearest
-/// first (`k - 1`, `k + 1`, `k - 2`, ...), until `max` breaths; the last one
-/// taken is cut to fit (its first breaths, the transient after the change).
-fn tuning_recordings(all: &[Samples], k: usize, max: usize) -> Vec<Recording> {
-    let mut order: Vec<usize> = (0..all.len()).filter(|&i| i != k).collect();
-    order.sort_by_key(|&i| (i.abs_diff(k), i));
-    let mut out = Vec::new();
-    let mut left = max;
-    for i in order {
-        if left == 0 {
-            break;
-        }
-        let samples = &all[i].samples;
-        let n = samples.len().min(left);
-        // A recording the tuner would skip (fewer than 5) does not count.
-        if n < TuneConfig::default().min_samples {
-            continue;
-        }
-        left -= n;
-        out.push(Recording {
-            samples: samples[..n].to_vec(),
-            previous: None,
-        });
-    }
-    out
-}
-
-/// An estimator whose scale-dependent defaults follow the level `level`.
-fn make_estimator(
-    kind: EstimatorKind,
-    args: &Args,
-    ukf_config: &MetabolicUkfConfig,
-    level: f64,
-) -> anyhow::Result<Box<dyn Estimator>> {
-    Ok(match kind {
-        EstimatorKind::Ukf => Box::new(MetabolicUkf::new(*ukf_config)?),
-        EstimatorKind::Kf => {
-            // The simulations' setting (thesis 3.5) with the function's
-            // (mean, variance) replaced by the level and (30 % of it)^2, and
-            // P_w the breath noise (15 % of the level)^2.
-            let var = (0.3 * level).powi(2);
-            Box::new(ScalarKalman::new(ScalarKalmanConfig {
-                prior_mean: level,
-                prior_variance: var,
-                measurement_variance: (0.15 * level).powi(2),
-                process_variance: var / 100.0,
-            })?)
-        }
-        EstimatorKind::LeastSquares => Box::new(FixedTauLeastSquares::new(LeastSquaresConfig {
-            tau_s: args.tau,
-        })?),
-        EstimatorKind::Window => Box::new(WindowMean::new(WindowMeanConfig {
-            window_s: args.window,
-        })?),
-    })
-}
-
-/// Run `est` over `samples`; returns the trace of estimates.
-fn run_over(
-    est: &mut dyn Estimator,
-    samples: &[(f64, f64)],
-    previous: Option<Estimate>,
-) -> anyhow::Result<Vec<TracePoint>> {
-    match previous {
-        Some(p) => est.reset_from(p),
-        None => est.reset(),
-    }
-    let mut trace = Vec::with_capacity(samples.len());
-    for &(t, z) in samples {
-        match est.update(t, z) {
-            Ok(e) => trace.push(TracePoint {
-                time_s: t,
-                mean: e.mean(),
-                variance: e.variance(),
-            }),
-            Err(EstimatorError::NotEnoughData { .. }) => {}
-            Err(e) => return Err(e).context(format!("estimator failed at t = {t} s")),
-        }
-    }
-    Ok(trace)
-}
-
-fn select(conditions: &[Condition], which: Option<&str>, path: &Path) -> anyhow::Result<usize> {
-    let n = conditions.len();
-    match which {
-        None => Ok(n - 1),
-        Some(k) => {
-            if let Ok(i) = k.parse::<usize>() {
-                if i < n {
-                    return Ok(i);
-                }
-                bail!(
-                    "{}: condition {i} does not exist: the file has {n} condition(s), 0..={}",
-                    path.display(),
-                    n - 1
-                );
-            }
-            conditions
-                .iter()
-                .position(|c| c.marker.as_deref() == Some(k))
-                .with_context(|| {
-                    let markers: Vec<String> = conditions
-                        .iter()
-                        .map(|c| c.marker.clone().unwrap_or_else(|| "(none)".into()))
-                        .collect();
-                    format!(
-                        "{}: no condition with marker `{k}` (markers: {})",
-                        path.display(),
-                        markers.join(", ")
-                    )
-                })
+impl EstimatorKind {
+    fn choice(self, args: &Args, ukf: MetabolicUkfConfig) -> EstimatorChoice {
+        match self {
+            EstimatorKind::Ukf => EstimatorChoice::Ukf(ukf),
+            EstimatorKind::Kf => EstimatorChoice::Kf,
+            EstimatorKind::LeastSquares => EstimatorChoice::LeastSquares { tau_s: args.tau },
+            EstimatorKind::Window => EstimatorChoice::Window {
+                window_s: args.window,
+            },
         }
     }
 }
@@ -341,14 +209,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if conditions.is_empty() {
         bail!("{}: no breaths", path.display());
     }
-    let k = select(&conditions, args.condition.as_deref(), path)?;
+    let k = select_condition(&conditions, args.condition.as_deref())
+        .with_context(|| path.display().to_string())?;
     if args.tune && args.estimator != EstimatorKind::Ukf {
         bail!("--tune fits the UKF's noise; it needs --estimator ukf");
     }
-    let all: Vec<Samples> = conditions
+    let all: Vec<ConditionSamples> = conditions
         .iter()
-        .map(|c| samples(c, &energy))
-        .collect::<anyhow::Result<_>>()?;
+        .map(|c| ConditionSamples::new(c, &energy))
+        .collect::<Result<_, _>>()?;
     let chosen = &all[k];
     let cond = &conditions[k];
     let label = match &cond.marker {
@@ -415,17 +284,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 
     // The previous condition's final estimate is the start value of this one.
-    let first_power = chosen.samples[0].1;
-    let mut previous: Option<Estimate> = None;
-    if k > 0 && !all[k - 1].samples.is_empty() {
-        let prev = &all[k - 1];
-        let mut est = make_estimator(args.estimator, &args, &ukf_config, prev.samples[0].1)?;
-        run_over(est.as_mut(), &prev.samples, None)?;
-        previous = est.estimate();
-    }
-    let level = previous.map(|p| p.mean()).unwrap_or(first_power);
-    let mut est = make_estimator(args.estimator, &args, &ukf_config, level)?;
-    let trace = run_over(est.as_mut(), &chosen.samples, previous)?;
+    let choice = args.estimator.choice(&args, ukf_config);
+    let (est, trace) = estimate_condition(&all, k, &choice)?;
     let Some(last) = trace.last() else {
         bail!(
             "{}: {label}: {} usable breath(s) are not enough for the {} estimator",

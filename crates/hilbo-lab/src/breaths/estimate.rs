@@ -1,0 +1,347 @@
+//! The estimate of one condition of a recording (thesis Figure 2.3): what
+//! `hilbo estimate` computes, as a library.
+//!
+//! A recording is split into conditions at its markers
+//! ([`super::split_conditions`]); each condition's breaths pass the breath
+//! filter and become power samples `(t since the condition's first breath,
+//! W)` by the energy equation ([`ConditionSamples`]). One estimator
+//! ([`EstimatorChoice`]) runs over the chosen condition. When the chosen
+//! condition is not the first, the same estimator first runs over the
+//! previous condition, and its final estimate is the start value `c0` of
+//! the chosen one, as in a live session. [`tune_on_others`] fits the UKF's
+//! measurement and process noise to the other conditions first, on at most
+//! a bounded number of breaths (the conditions nearest the chosen one
+//! first), so that its time is bounded whatever the recording's length.
+
+use hilbo_core::Estimate;
+use hilbo_core::estimate::tune::TuneResult;
+use hilbo_core::estimate::{
+    BreathFilter, BreathFilterConfig, EnergyEquation, Estimator, EstimatorError,
+    FixedTauLeastSquares, LeastSquaresConfig, MetabolicUkf, MetabolicUkfConfig, QualityReport,
+    Recording, ScalarKalman, ScalarKalmanConfig, TuneConfig, WindowMean, WindowMeanConfig, tune,
+};
+use serde::Serialize;
+
+use super::Condition;
+
+/// Why a condition could not be estimated.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConditionError {
+    /// A condition index or marker that is not in the recording.
+    #[error("{0}")]
+    NoSuchCondition(String),
+    /// An estimator's configuration is invalid.
+    #[error(transparent)]
+    Estimator(#[from] EstimatorError),
+    /// The estimator failed on a sample.
+    #[error("estimator failed at t = {time_s} s: {source}")]
+    Failed {
+        /// The sample's time (s since the condition's start).
+        time_s: f64,
+        /// The cause.
+        source: EstimatorError,
+    },
+    /// `--tune` found too few breaths in the other conditions.
+    #[error("tuning needs other conditions with at least 5 usable breaths: {0}")]
+    Tune(String),
+}
+
+/// The accepted samples of a condition and the breath filter's report.
+#[derive(Debug, Clone)]
+pub struct ConditionSamples {
+    /// `(t since the condition's first breath, power)` of each accepted
+    /// breath.
+    pub samples: Vec<(f64, f64)>,
+    /// Accepted, rejected by reason, gaps.
+    pub report: QualityReport,
+}
+
+impl ConditionSamples {
+    /// Filter `condition`'s breaths and convert them to power.
+    ///
+    /// # Errors
+    /// [`ConditionError::Estimator`] if the default breath filter is
+    /// invalid (it is not).
+    pub fn new(condition: &Condition, energy: &EnergyEquation) -> Result<Self, ConditionError> {
+        let mut filter = BreathFilter::new(BreathFilterConfig::default())?;
+        let mut samples = Vec::new();
+        let mut origin = condition.start_s().filter(|t| t.is_finite());
+        for b in &condition.breaths {
+            if filter.check(b).is_accepted() {
+                let t0 = *origin.get_or_insert(b.time_s);
+                let t = (b.time_s - t0).max(0.0);
+                samples.push((t, energy.power(b.vo2_ml_min, b.vco2_ml_min)));
+            }
+        }
+        Ok(Self {
+            samples,
+            report: filter.report().clone(),
+        })
+    }
+}
+
+/// The condition a selector names: an index, a marker, or the last one.
+///
+/// # Errors
+/// [`ConditionError::NoSuchCondition`] naming what exists.
+pub fn select_condition(
+    conditions: &[Condition],
+    which: Option<&str>,
+) -> Result<usize, ConditionError> {
+    let n = conditions.len();
+    if n == 0 {
+        return Err(ConditionError::NoSuchCondition("no breaths".into()));
+    }
+    let Some(k) = which else {
+        return Ok(n - 1);
+    };
+    if let Ok(i) = k.parse::<usize>() {
+        if i < n {
+            return Ok(i);
+        }
+        return Err(ConditionError::NoSuchCondition(format!(
+            "condition {i} does not exist: the file has {n} condition(s), 0..={}",
+            n - 1
+        )));
+    }
+    conditions
+        .iter()
+        .position(|c| c.marker.as_deref() == Some(k))
+        .ok_or_else(|| {
+            let markers: Vec<String> = conditions
+                .iter()
+                .map(|c| c.marker.clone().unwrap_or_else(|| "(none)".into()))
+                .collect();
+            ConditionError::NoSuchCondition(format!(
+                "no condition with marker `{k}` (markers: {})",
+                markers.join(", ")
+            ))
+        })
+}
+
+/// The estimator to run over a condition.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum EstimatorChoice {
+    /// The metabolic unscented Kalman filter (eq 2.1, 2.5).
+    Ukf(MetabolicUkfConfig),
+    /// The scalar Kalman filter of the simulations (thesis 3.5), scaled to
+    /// the level of the data.
+    Kf,
+    /// Fixed-tau least squares (Selinger & Donelan, 2014).
+    LeastSquares {
+        /// The time constant (s).
+        tau_s: f64,
+    },
+    /// Mean of the last `window_s` seconds.
+    Window {
+        /// The window (s).
+        window_s: f64,
+    },
+}
+
+impl EstimatorChoice {
+    /// The estimator, with the scale-dependent defaults of the scalar KF
+    /// following the level `level` (W).
+    ///
+    /// # Errors
+    /// [`ConditionError::Estimator`] for an invalid configuration.
+    pub fn build(&self, level: f64) -> Result<Box<dyn Estimator>, ConditionError> {
+        Ok(match *self {
+            EstimatorChoice::Ukf(config) => Box::new(MetabolicUkf::new(config)?),
+            EstimatorChoice::Kf => {
+                // The simulations' setting (thesis 3.5) with the function's
+                // (mean, variance) replaced by the level and (30 % of it)^2,
+                // and P_w the breath noise (15 % of the level)^2.
+                let var = (0.3 * level).powi(2);
+                Box::new(ScalarKalman::new(ScalarKalmanConfig {
+                    prior_mean: level,
+                    prior_variance: var,
+                    measurement_variance: (0.15 * level).powi(2),
+                    process_variance: var / 100.0,
+                })?)
+            }
+            EstimatorChoice::LeastSquares { tau_s } => {
+                Box::new(FixedTauLeastSquares::new(LeastSquaresConfig { tau_s })?)
+            }
+            EstimatorChoice::Window { window_s } => {
+                Box::new(WindowMean::new(WindowMeanConfig { window_s })?)
+            }
+        })
+    }
+}
+
+/// One estimate of the trace.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TracePoint {
+    /// Time since the condition's start (s).
+    pub time_s: f64,
+    /// The estimate's mean (W).
+    pub mean: f64,
+    /// Its variance (W²).
+    pub variance: f64,
+}
+
+/// Run `est` over `samples` from `previous` (or its prior); the trace of
+/// estimates (samples before the estimator has enough data give none).
+///
+/// # Errors
+/// [`ConditionError::Failed`] with the sample's time.
+pub fn run_over(
+    est: &mut dyn Estimator,
+    samples: &[(f64, f64)],
+    previous: Option<Estimate>,
+) -> Result<Vec<TracePoint>, ConditionError> {
+    match previous {
+        Some(p) => est.reset_from(p),
+        None => est.reset(),
+    }
+    let mut trace = Vec::with_capacity(samples.len());
+    for &(t, z) in samples {
+        match est.update(t, z) {
+            Ok(e) => trace.push(TracePoint {
+                time_s: t,
+                mean: e.mean(),
+                variance: e.variance(),
+            }),
+            Err(EstimatorError::NotEnoughData { .. }) => {}
+            Err(source) => return Err(ConditionError::Failed { time_s: t, source }),
+        }
+    }
+    Ok(trace)
+}
+
+/// The recordings tuning fits to: the conditions other than `k`, nearest
+/// first (`k - 1`, `k + 1`, `k - 2`, ...), until `max` breaths; the last
+/// one taken is cut to fit (its first breaths, the transient after the
+/// change). A condition the tuner would skip does not count.
+pub fn tuning_recordings(all: &[ConditionSamples], k: usize, max: usize) -> Vec<Recording> {
+    let mut order: Vec<usize> = (0..all.len()).filter(|&i| i != k).collect();
+    order.sort_by_key(|&i| (i.abs_diff(k), i));
+    let mut out = Vec::new();
+    let mut left = max;
+    for i in order {
+        if left == 0 {
+            break;
+        }
+        let samples = &all[i].samples;
+        let n = samples.len().min(left);
+        if n < TuneConfig::default().min_samples {
+            continue;
+        }
+        left -= n;
+        out.push(Recording {
+            samples: samples[..n].to_vec(),
+            previous: None,
+        });
+    }
+    out
+}
+
+/// Fit the UKF's noise to the conditions other than `k` (at most `max`
+/// breaths, [`tuning_recordings`]).
+///
+/// # Errors
+/// [`ConditionError::Tune`] when there is not enough to fit to.
+pub fn tune_on_others(
+    base: &MetabolicUkfConfig,
+    all: &[ConditionSamples],
+    k: usize,
+    max: usize,
+) -> Result<TuneResult, ConditionError> {
+    let recordings = tuning_recordings(all, k, max);
+    tune(base, &recordings, &TuneConfig::default()).map_err(|e| ConditionError::Tune(e.to_string()))
+}
+
+/// The estimate of condition `k`: the trace over its samples, started from
+/// the previous condition's final estimate when there is one (`None` when
+/// the estimator never had enough data).
+///
+/// # Errors
+/// [`ConditionError`] from the estimator.
+pub fn estimate_condition(
+    all: &[ConditionSamples],
+    k: usize,
+    choice: &EstimatorChoice,
+) -> Result<(Box<dyn Estimator>, Vec<TracePoint>), ConditionError> {
+    let chosen = &all[k];
+    let first_power = chosen.samples.first().map_or(0.0, |s| s.1);
+    let mut previous: Option<Estimate> = None;
+    if k > 0 && !all[k - 1].samples.is_empty() {
+        let prev = &all[k - 1];
+        let mut est = choice.build(prev.samples[0].1)?;
+        run_over(est.as_mut(), &prev.samples, None)?;
+        previous = est.estimate();
+    }
+    let level = previous.map(|p| p.mean()).unwrap_or(first_power);
+    let mut est = choice.build(level)?;
+    let trace = run_over(est.as_mut(), &chosen.samples, previous)?;
+    Ok((est, trace))
+}
+
+#[cfg(test)]
+mod tests {
+    use hilbo_core::estimate::Breath;
+
+    use super::*;
+    use crate::breaths::split_conditions;
+
+    fn recording() -> Vec<Breath> {
+        let mut out = Vec::new();
+        for c in 0..3 {
+            for i in 0..60 {
+                let t = 200.0 * c as f64 + 2.5 * i as f64;
+                let mut b = Breath::new(t, 1000.0 + 100.0 * c as f64, 850.0);
+                if i == 0 {
+                    b.marker = Some(format!("c{c}"));
+                }
+                out.push(b);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn conditions_are_selected_by_index_marker_or_last() {
+        let conditions = split_conditions(&recording());
+        assert_eq!(select_condition(&conditions, None).unwrap(), 2);
+        assert_eq!(select_condition(&conditions, Some("1")).unwrap(), 1);
+        assert_eq!(select_condition(&conditions, Some("c0")).unwrap(), 0);
+        let e = select_condition(&conditions, Some("9")).unwrap_err();
+        assert!(e.to_string().contains("0..=2"), "{e}");
+        let e = select_condition(&conditions, Some("x")).unwrap_err();
+        assert!(e.to_string().contains("c0, c1, c2"), "{e}");
+    }
+
+    #[test]
+    fn a_constant_condition_is_estimated_at_its_level_from_the_previous_one() {
+        let conditions = split_conditions(&recording());
+        let energy = EnergyEquation::default();
+        let all: Vec<ConditionSamples> = conditions
+            .iter()
+            .map(|c| ConditionSamples::new(c, &energy).unwrap())
+            .collect();
+        assert_eq!(all[1].samples[0].0, 0.0, "time from the condition's start");
+        let truth = energy.power(1200.0, 850.0);
+        for choice in [
+            EstimatorChoice::Ukf(MetabolicUkfConfig::default()),
+            EstimatorChoice::Kf,
+            EstimatorChoice::LeastSquares { tau_s: 42.0 },
+            EstimatorChoice::Window { window_s: 120.0 },
+        ] {
+            let (_, trace) = estimate_condition(&all, 2, &choice).unwrap();
+            let last = trace.last().unwrap();
+            assert!(
+                (last.mean - truth).abs() < 0.05 * truth,
+                "{choice:?}: {} vs {truth}",
+                last.mean
+            );
+            assert!(last.variance >= 0.0);
+        }
+        let recs = tuning_recordings(&all, 2, 70);
+        assert_eq!(recs.len(), 2);
+        assert_eq!(recs[0].samples.len(), 60, "the nearest condition first");
+        assert_eq!(recs[1].samples.len(), 10, "the last one cut to fit");
+    }
+}
