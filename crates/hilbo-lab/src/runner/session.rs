@@ -57,7 +57,9 @@
 //!
 //! A line that is not a breath becomes an [`Event::Malformed`]. Bridge
 //! connections and disconnections are shown through
-//! [`SessionHooks::notice`]. A file replay ends the session when the file
+//! [`SessionHooks::notice`]; a live cart file changing under its reader is
+//! shown and, once the session has started, journaled as an
+//! [`Event::SourceChanged`]. A file replay ends the session when the file
 //! ends: if the engine is not done, an operator [`OperatorCommand::Stop`]
 //! is journaled at the last session time. A live source does not end; the
 //! session ends with the budget or an operator stop.
@@ -472,11 +474,20 @@ async fn open(breaths: &mut Breaths, hooks: &mut dyn SessionHooks) -> Result<(),
         return Ok(());
     };
     let mut source = ExternalSource::open(&x.spec).await?;
-    if let ExternalSource::Tcp(t) = &source {
-        hooks.notice(&format!(
+    match &source {
+        ExternalSource::Tcp(t) => hooks.notice(&format!(
             "listening for breaths on tcp://{}",
             t.local_addr()
-        ));
+        )),
+        ExternalSource::Live(l) => hooks.notice(&match l.followed_at_open() {
+            Some(file) => format!(
+                "following {} ({} breath(s) already in it were measured before the session and are not used)",
+                file.display(),
+                l.backlog()
+            ),
+            None => format!("waiting for the cart to write to {}", x.spec),
+        }),
+        _ => {}
     }
     while x.skip > 0 {
         match source.next().await? {
@@ -626,6 +637,15 @@ fn item_event(
         }
         SourceItem::Disconnected { peer, reason } => {
             hooks.notice(&format!("cart bridge {peer} disconnected: {reason}"));
+            Ok(())
+        }
+        SourceItem::Changed { message } => {
+            hooks.notice(&message);
+            // Before the first breath there is no session to journal it
+            // in; the notice is all.
+            if matches!(clock, Clock::Cart(Cart { started: true, .. })) {
+                scheduled(lp, clock, Event::SourceChanged { message }, hooks)?;
+            }
             Ok(())
         }
     }
