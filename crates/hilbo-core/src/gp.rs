@@ -722,6 +722,38 @@ impl Gp {
             .collect()
     }
 
+    /// `C^{-1} v` in place, with the factor of this model's covariance
+    /// (`v` of length `n`).
+    pub(crate) fn solve_in_place(&self, v: &mut [f64]) -> Result<(), GpError> {
+        check_len("right-hand side", self.len(), v.len())?;
+        self.chol.solve_vec(v)?;
+        Ok(())
+    }
+
+    /// Posterior mean of `f` at `x` and `d mean / dx` into `grad`, without
+    /// the variance (`O(n d)`).
+    ///
+    /// # Errors
+    /// [`GpError`] when `x` or `grad` has the wrong length or `x` a
+    /// non-finite coordinate.
+    pub(crate) fn mean_with_grad(&self, x: &[f64], grad: &mut [f64]) -> Result<f64, GpError> {
+        let d = self.data.dim;
+        check_query(x, d)?;
+        check_len("mean gradient buffer", d, grad.len())?;
+        grad.iter_mut().for_each(|g| *g = 0.0);
+        let mut row = vec![0.0; d];
+        let mut mean = self.hyper.mean;
+        for (i, a) in self.alpha.iter().enumerate() {
+            mean += a * self
+                .kernel
+                .grad_x_unchecked(x, self.data.point(i), &mut row);
+            for k in 0..d {
+                grad[k] += a * row[k];
+            }
+        }
+        Ok(mean)
+    }
+
     /// Posterior of `f` at `x` with the variance before clamping.
     pub(crate) fn predict_unclamped(&self, x: &[f64]) -> Result<Prediction, GpError> {
         check_query(x, self.data.dim)?;

@@ -35,6 +35,7 @@ pub mod optimizer;
 pub mod prior;
 pub mod space;
 pub mod stopping;
+pub mod transfer;
 
 mod estimate_value;
 pub use estimate_value::{Estimate, EstimateError};

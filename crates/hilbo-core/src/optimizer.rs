@@ -40,7 +40,7 @@ use serde::{Deserialize, Serialize};
 use crate::Estimate;
 use crate::acquisition::{
     AcquisitionError, AcquisitionFunction, AcquisitionKind, AcquisitionOptimizer,
-    AcquisitionOptimizerConfig, Prediction, SurrogateObjective,
+    AcquisitionOptimizerConfig, Prediction, Surrogate, SurrogateObjective,
 };
 use crate::fit::{FitConfig, FitError, FitParams, FittedGp};
 use crate::gp::{Gp, GpData, GpError, Hyperparameters};
@@ -48,6 +48,7 @@ use crate::kernel::KernelKind;
 use crate::linalg::JitterPolicy;
 use crate::prior::{HyperPriors, LengthscalePrior, Prior};
 use crate::space::{Space, SpaceError};
+use crate::transfer::{PopulationPrior, PriorMean, TransferError, residuals, weight_posterior};
 
 /// Observed points (and half as many quasi-random points) that start the
 /// local searches of [`Optimizer::lowest_bound`].
@@ -96,6 +97,9 @@ pub enum OptimizerError {
     /// A saved state is inconsistent.
     #[error("saved optimizer state is inconsistent: {0}")]
     BadState(String),
+    /// The population prior could not be built or does not fit the space.
+    #[error("prior from earlier subjects: {0}")]
+    Prior(#[from] TransferError),
 }
 
 /// Unchecked optimiser settings (serde, for TOML and JSON);
@@ -475,6 +479,12 @@ pub struct OptimizerState {
     pub fitted_on: usize,
     /// Number of refits so far.
     pub refits: usize,
+    /// The prior from earlier subjects ([`crate::transfer`]), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior: Option<PopulationPrior>,
+    /// The prior's weight `s` in use (absent without a prior).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior_weight: Option<f64>,
 }
 
 /// The hyperparameter fit of an optimiser: what a copy that proposed on
@@ -489,6 +499,9 @@ pub struct FitUpdate {
     pub fitted_on: usize,
     /// Number of refits so far.
     pub refits: usize,
+    /// The prior's weight fitted with them (absent without a prior).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior_weight: Option<f64>,
 }
 
 /// The MAP proposal on `state`, computed on a rebuilt copy of the
@@ -531,6 +544,90 @@ pub struct Optimizer {
     refits: usize,
     model: Option<Gp>,
     acquisition: AcquisitionOptimizer,
+    prior: Option<PriorMean>,
+    /// `p(u_i)` at every observation (empty without a prior).
+    prior_at: Vec<f64>,
+    /// The prior's weight `s` (0 without a prior).
+    weight: f64,
+}
+
+/// The posterior of the latent cost: the model of the residuals plus the
+/// weighted prior mean, `s p(x) + g(x)` ([`crate::transfer`]); without a
+/// prior, the Gaussian process itself.
+#[derive(Debug, Clone, Copy)]
+pub struct Posterior<'a> {
+    gp: &'a Gp,
+    prior: Option<(&'a PriorMean, f64)>,
+    /// `p` at the training points.
+    prior_at: &'a [f64],
+}
+
+impl Posterior<'_> {
+    /// The Gaussian process of the residuals (of the costs without a prior).
+    pub fn gp(&self) -> &Gp {
+        self.gp
+    }
+
+    /// The prior's weight `s`, if there is a prior.
+    pub fn prior_weight(&self) -> Option<f64> {
+        self.prior.map(|(_, s)| s)
+    }
+
+    /// Posterior means at the training points, in `O(n)`
+    /// ([`Gp::training_means`] plus the weighted prior there).
+    pub fn training_means(&self) -> Vec<f64> {
+        let mut means = self.gp.training_means();
+        if let Some((_, s)) = self.prior {
+            for (m, p) in means.iter_mut().zip(self.prior_at) {
+                *m += s * p;
+            }
+        }
+        means
+    }
+}
+
+impl Surrogate for Posterior<'_> {
+    type Error = GpError;
+
+    fn dim(&self) -> usize {
+        self.gp.data().dim()
+    }
+
+    fn predict(&self, x: &[f64]) -> Result<Prediction, GpError> {
+        let mut p = self.gp.predict(x)?;
+        if let Some((prior, s)) = self.prior {
+            p.mean += s * prior.value(x)?;
+        }
+        Ok(p)
+    }
+
+    fn predict_with_grad(
+        &self,
+        x: &[f64],
+        d_mean: &mut [f64],
+        d_variance: &mut [f64],
+    ) -> Result<Prediction, GpError> {
+        let mut p = self.gp.predict_with_grad(x, d_mean, d_variance)?;
+        if let Some((prior, s)) = self.prior {
+            let mut g = vec![0.0; x.len()];
+            p.mean += s * prior.value_with_grad(x, &mut g)?;
+            for (d, g) in d_mean.iter_mut().zip(&g) {
+                *d += s * g;
+            }
+        }
+        Ok(p)
+    }
+
+    fn predict_batch(&self, xs: &[f64], out: &mut [Prediction]) -> Result<(), GpError> {
+        self.gp.predict_batch(xs, out)?;
+        if let Some((prior, s)) = self.prior {
+            let d = self.dim();
+            for (i, o) in out.iter_mut().enumerate() {
+                o.mean += s * prior.value(&xs[i * d..(i + 1) * d])?;
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Optimizer {
@@ -549,7 +646,75 @@ impl Optimizer {
             refits: 0,
             model: None,
             acquisition,
+            prior: None,
+            prior_at: Vec::new(),
+            weight: 0.0,
         }
+    }
+
+    /// Use (or, with `None`, stop using) a prior from earlier subjects. The
+    /// weight starts at the prior's `weight_mean` and is refitted with the
+    /// hyperparameters; the next proposal refits.
+    ///
+    /// # Errors
+    /// [`OptimizerError::BadState`] for a prior of another dimension,
+    /// [`OptimizerError::Prior`] if it cannot be built or evaluated.
+    pub fn set_prior(&mut self, prior: Option<PopulationPrior>) -> Result<(), OptimizerError> {
+        self.model = None;
+        self.hyperparameters = None;
+        self.fitted_on = 0;
+        self.refits = 0;
+        let Some(spec) = prior else {
+            self.prior = None;
+            self.prior_at.clear();
+            self.weight = 0.0;
+            return Ok(());
+        };
+        if spec.dim() != self.space.dim() {
+            return Err(OptimizerError::BadState(format!(
+                "the prior is over {} parameters, the space has {}",
+                spec.dim(),
+                self.space.dim()
+            )));
+        }
+        let prior = PriorMean::new(spec)?;
+        self.prior_at = self
+            .unit_x
+            .iter()
+            .map(|u| prior.value(u))
+            .collect::<Result<_, _>>()?;
+        self.weight = prior.spec().settings.weight_mean;
+        self.prior = Some(prior);
+        Ok(())
+    }
+
+    /// The prior from earlier subjects, if any.
+    pub fn prior(&self) -> Option<&PopulationPrior> {
+        self.prior.as_ref().map(PriorMean::spec)
+    }
+
+    /// The prior's weight `s` in use, if there is a prior.
+    pub fn prior_weight(&self) -> Option<f64> {
+        self.prior.as_ref().map(|_| self.weight)
+    }
+
+    /// The posterior (refitting first if due): the residual model plus the
+    /// weighted prior mean.
+    ///
+    /// # Errors
+    /// As [`Optimizer::model`].
+    pub fn posterior(&mut self) -> Result<Posterior<'_>, OptimizerError> {
+        self.model()?;
+        self.built_posterior()
+    }
+
+    fn built_posterior(&self) -> Result<Posterior<'_>, OptimizerError> {
+        let gp = self.model.as_ref().ok_or(OptimizerError::NoData)?;
+        Ok(Posterior {
+            gp,
+            prior: self.prior.as_ref().map(|p| (p, self.weight)),
+            prior_at: &self.prior_at,
+        })
     }
 
     /// The parameter space.
@@ -587,12 +752,20 @@ impl Optimizer {
             return Err(OptimizerError::BadVariance(variance));
         }
         let noise = variance * self.config.params.noise_scale;
+        let p = match &self.prior {
+            Some(prior) => Some(prior.value(&u)?),
+            None => None,
+        };
         if let Some(gp) = self.model.as_mut() {
             // Same hyperparameters until the next refit: extend the factor in
             // O(n^2); a failure only drops the model, which is then rebuilt.
-            if gp.append(&u, mean, noise).is_err() {
+            let y = mean - self.weight * p.unwrap_or(0.0);
+            if gp.append(&u, y, noise).is_err() {
                 self.model = None;
             }
+        }
+        if let Some(p) = p {
+            self.prior_at.push(p);
         }
         self.observations.push(Observation {
             x: x.to_vec(),
@@ -603,9 +776,14 @@ impl Optimizer {
         Ok(())
     }
 
+    /// The model's data: the observations, less the weighted prior mean
+    /// when there is a prior.
     fn data(&self) -> Result<GpData, OptimizerError> {
         let scale = self.config.params.noise_scale;
-        let y: Vec<f64> = self.observations.iter().map(|o| o.mean).collect();
+        let mut y: Vec<f64> = self.observations.iter().map(|o| o.mean).collect();
+        if self.prior.is_some() {
+            y = residuals(&y, &self.prior_at, self.weight);
+        }
         let v: Vec<f64> = self
             .observations
             .iter()
@@ -630,10 +808,25 @@ impl Optimizer {
         let data = self.data()?;
         let cold = self.refits % self.config.params.cold_refit_every == 0;
         let fitted = match (&self.hyperparameters, cold) {
-            (Some(h), false) => FittedGp::fit_warm(data, &self.config.fit, h)?,
-            _ => FittedGp::fit(data, &self.config.fit)?,
+            (Some(h), false) => FittedGp::fit_warm(data.clone(), &self.config.fit, h)?,
+            _ => FittedGp::fit(data.clone(), &self.config.fit)?,
         };
-        self.hyperparameters = Some(fitted.hyperparameters().clone());
+        let mut h = fitted.hyperparameters().clone();
+        if let Some(prior) = &self.prior {
+            // Kernel fitted on the residuals under the last weight; then the
+            // weight and the constant by their closed form under that kernel.
+            let gp = Gp::new(data, &h, JitterPolicy::default())?;
+            let y: Vec<f64> = self.observations.iter().map(|o| o.mean).collect();
+            let (m, s) = weight_posterior(&gp, &y, &self.prior_at, &prior.spec().settings)?;
+            self.weight = s;
+            // At s = 0 the fitted constant is kept: it is the same value up
+            // to the fit's tolerance, and the model is then exactly the
+            // no-prior model.
+            if s > 0.0 {
+                h = crate::transfer::with_mean(&h, m)?;
+            }
+        }
+        self.hyperparameters = Some(h);
         self.fitted_on = n;
         self.refits += 1;
         self.model = None;
@@ -688,7 +881,7 @@ impl Optimizer {
     /// [`OptimizerError::Space`], [`OptimizerError::NoData`], or a model error.
     pub fn predict(&mut self, x: &[f64]) -> Result<Estimate, OptimizerError> {
         let u = self.space.to_unit(x)?;
-        let p = self.model()?.predict(&u)?;
+        let p = self.posterior()?.predict(&u)?;
         estimate_from(p)
     }
 
@@ -715,7 +908,7 @@ impl Optimizer {
         let IncumbentRule::Penalised { kappa } = self.config.params.incumbent else {
             return Ok((best, p));
         };
-        let model = self.model.as_ref().ok_or(OptimizerError::NoData)?;
+        let model = self.built_posterior()?;
         let means = model.training_means();
         let mut order: Vec<usize> = (0..means.len()).collect();
         order.sort_by(|a, b| means[*a].total_cmp(&means[*b]));
@@ -742,7 +935,7 @@ impl Optimizer {
     /// The observed point of lowest posterior mean and its posterior.
     fn lowest_mean_prediction(&mut self) -> Result<(usize, Prediction), OptimizerError> {
         self.model()?;
-        let model = self.model.as_ref().ok_or(OptimizerError::NoData)?;
+        let model = self.built_posterior()?;
         let means = model.training_means();
         let mut best = 0;
         for (i, m) in means.iter().enumerate() {
@@ -775,8 +968,13 @@ impl Optimizer {
         }
         let kind = self.config.params.acquisition;
         let function = AcquisitionFunction::new(kind, best.mean)?;
-        let gp = self.model.as_ref().ok_or(OptimizerError::NoData)?;
-        let mut objective = SurrogateObjective::new(gp, function)?;
+        // Field by field, so that the acquisition optimiser stays mutable.
+        let gp = Posterior {
+            gp: self.model.as_ref().ok_or(OptimizerError::NoData)?,
+            prior: self.prior.as_ref().map(|p| (p, self.weight)),
+            prior_at: &self.prior_at,
+        };
+        let mut objective = SurrogateObjective::new(&gp, function)?;
         let optimum = self.acquisition.optimize(&mut objective, &starts)?;
         let x = self.space.from_unit(&optimum.x)?;
         Ok(Proposal {
@@ -814,7 +1012,8 @@ impl Optimizer {
         let seed = self.config.params.seed;
         let dim = self.space.dim();
         let unit_x = self.unit_x.clone();
-        let gp = self.model()?;
+        self.model()?;
+        let gp = self.built_posterior()?;
         let score = |p: &Prediction| p.mean + kappa * p.variance.max(0.0).sqrt();
         let mut starts: Vec<(f64, Vec<f64>)> = Vec::with_capacity(unit_x.len() + 4);
         for u in &unit_x {
@@ -871,6 +1070,7 @@ impl Optimizer {
             hyperparameters: self.hyperparameters.clone(),
             fitted_on: self.fitted_on,
             refits: self.refits,
+            prior_weight: self.prior_weight(),
         }
     }
 
@@ -902,9 +1102,17 @@ impl Optimizer {
                 )));
             }
         }
+        if self.prior.is_some() != fit.prior_weight.is_some() {
+            return Err(OptimizerError::BadState(
+                "the fit and the optimiser disagree on whether there is a prior".into(),
+            ));
+        }
         self.hyperparameters = fit.hyperparameters;
         self.fitted_on = fit.fitted_on;
         self.refits = fit.refits;
+        if let Some(s) = fit.prior_weight {
+            self.weight = s;
+        }
         self.model = None;
         Ok(())
     }
@@ -918,6 +1126,8 @@ impl Optimizer {
             hyperparameters: self.hyperparameters.clone(),
             fitted_on: self.fitted_on,
             refits: self.refits,
+            prior: self.prior().cloned(),
+            prior_weight: self.prior_weight(),
         }
     }
 
@@ -930,6 +1140,21 @@ impl Optimizer {
     pub fn from_state(state: OptimizerState) -> Result<Self, OptimizerError> {
         let config = state.params.check()?;
         let mut opt = Optimizer::new(state.space, config);
+        let has_prior = state.prior.is_some();
+        opt.set_prior(state.prior)?;
+        if has_prior != state.prior_weight.is_some() {
+            return Err(OptimizerError::BadState(
+                "a prior needs its weight and a weight its prior".into(),
+            ));
+        }
+        if let Some(s) = state.prior_weight {
+            if !(s.is_finite() && (0.0..=crate::transfer::MAX_WEIGHT).contains(&s)) {
+                return Err(OptimizerError::BadState(format!(
+                    "prior weight {s} is not in [0, 3]"
+                )));
+            }
+            opt.weight = s;
+        }
         for o in &state.observations {
             opt.tell(&o.x, o.mean, o.variance)?;
         }

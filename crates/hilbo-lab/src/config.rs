@@ -397,6 +397,10 @@ pub struct ExperimentConfig {
     /// The GP model, acquisition search and incumbent (`[model]`; default:
     /// the thesis's).
     pub model: ModelOptions,
+    /// Priors from earlier subjects (`[prior]`, [`crate::prior`]; default:
+    /// none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub prior: Option<crate::prior::PriorSpec>,
 }
 
 impl Default for ExperimentConfig {
@@ -426,6 +430,7 @@ impl Default for ExperimentConfig {
             validation: None,
             recommendation: RecommendationSpec::default(),
             model: ModelOptions::default(),
+            prior: None,
         }
     }
 }
@@ -456,6 +461,7 @@ pub struct CheckedExperiment {
     validation_duration_s: f64,
     optimizer: OptimizerParams,
     mcmc_chain: McmcConfig,
+    prior: Option<hilbo_core::transfer::PopulationPrior>,
 }
 
 /// A checked validation condition.
@@ -733,6 +739,10 @@ impl ExperimentConfig {
             .validation
             .as_ref()
             .map_or(DEFAULT_VALIDATION_DURATION_S, |v| v.duration_s);
+        let prior = match &self.prior {
+            None => None,
+            Some(p) => Some(check_prior(p, &self, guard.search_space())?),
+        };
         Ok(CheckedExperiment {
             raw: self,
             space,
@@ -745,8 +755,48 @@ impl ExperimentConfig {
             validation_duration_s,
             optimizer,
             mcmc_chain,
+            prior,
         })
     }
+}
+
+/// `[prior]`: the weight prior in range, the prior loaded, over the search
+/// space's dimension, and no MCMC proposals (which do not use it).
+fn check_prior(
+    p: &crate::prior::PriorSpec,
+    config: &ExperimentConfig,
+    space: &Space,
+) -> Result<hilbo_core::transfer::PopulationPrior, ConfigError> {
+    p.settings(0)?;
+    let fitted = p.fitted.as_ref().ok_or_else(|| {
+        bad(
+            "prior.fitted",
+            "none",
+            "the prior fitted from prior.from (hilbo run, simulate and suggest fit it from --prior-from or prior.from)",
+        )
+    })?;
+    if fitted.dim() != space.dim() {
+        return Err(bad(
+            "prior.fitted",
+            format!("{} parameters", fitted.dim()),
+            format!("a prior over the {} parameters of the space", space.dim()),
+        ));
+    }
+    if fitted.settings.weight_mean != p.weight_mean || fitted.settings.weight_sd != p.weight_sd {
+        return Err(bad(
+            "prior.fitted",
+            "another weight prior",
+            "fitted with prior.weight_mean and prior.weight_sd",
+        ));
+    }
+    if config.mcmc {
+        return Err(bad(
+            "mcmc",
+            true,
+            "false with a [prior] (the MCMC proposals do not use it)",
+        ));
+    }
+    Ok(fitted.clone())
 }
 
 /// `n` exploration points in the feasible set of `guard` (see the module
@@ -896,6 +946,10 @@ impl CheckedExperiment {
     /// The optimiser's settings (seed and `[model]`), checked.
     pub fn optimizer_params(&self) -> &OptimizerParams {
         &self.optimizer
+    }
+    /// The prior from earlier subjects, if any.
+    pub fn prior(&self) -> Option<&hilbo_core::transfer::PopulationPrior> {
+        self.prior.as_ref()
     }
     /// How the final recommendation is chosen.
     pub fn recommendation(&self) -> &RecommendationSpec {

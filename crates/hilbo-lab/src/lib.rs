@@ -15,6 +15,7 @@ pub mod engine;
 pub mod export;
 pub mod journal;
 pub mod mcmc_proposer;
+pub mod prior;
 pub mod replay;
 pub mod runner;
 pub mod source;

@@ -281,7 +281,8 @@ impl Engine {
         let ukf = MetabolicUkf::new(*config.ukf())?;
         let filter = BreathFilter::new(BreathFilterConfig::default())?;
         let params = config.optimizer_params().clone();
-        let optimizer = Optimizer::new(config.search_space().clone(), params.check()?);
+        let mut optimizer = Optimizer::new(config.search_space().clone(), params.check()?);
+        optimizer.set_prior(config.prior().cloned())?;
         Ok(Self {
             config,
             cache,

@@ -1,0 +1,400 @@
+//! Priors from earlier subjects: a population prior mean with a learned
+//! weight.
+//!
+//! # Model
+//!
+//! The finished evaluations of `K` earlier subjects `(x_kj, y_kj, v_kj)`
+//! (settings in the unit cube, estimated costs and their variances) are
+//! centred per subject, `y_kj - ybar_k` (people differ in their unassisted
+//! cost; the prior is about the *shape* of the landscape), pooled, and fitted
+//! by one MAP Gaussian process with a learned homoscedastic noise on top of
+//! the per-point variances (the differences between people are noise to the
+//! pooled model). Its posterior mean, less its constant, is the population
+//! prior mean `p(x)`: how much costlier than average the population finds a
+//! setting.
+//!
+//! The new subject's costs are modelled as
+//!
+//! ```text
+//! y_i = m + s p(x_i) + g(x_i) + e_i,   g ~ GP(0, k),   e_i ~ N(0, sigma_i^2)
+//! ```
+//!
+//! with the weight `s` given a Gaussian prior `N(s_0, tau^2)` (default
+//! `N(1, 0.5^2)`) and a flat prior on `m`: an explicit linear mean with
+//! basis `[1, p(x)]` (Rasmussen and Williams 2006, 2.7). For fixed kernel
+//! hyperparameters, with `C = K + Sigma` and `B = [1, p(X)]`, the posterior
+//! mode of `(m, s)` is the generalised least-squares solution
+//!
+//! ```text
+//! (B^T C^{-1} B + diag(0, 1/tau^2)) [m, s]^T = B^T C^{-1} y + [0, s_0/tau^2]^T
+//! ```
+//!
+//! ([`weight_posterior`]), clamped to `0 <= s <= MAX_WEIGHT`
+//! ([`MAX_WEIGHT`]; `m` re-solved at the bound). With few data the weight
+//! stays near `s_0` and the prior mean guides the search; as the new
+//! person's data accumulate, `s` follows them, and it falls to 0 when they
+//! disagree with the population (a negative weight, a landscape the
+//! opposite of the population's, is clamped to no prior at all). With
+//! `s = 0` the model is the no-prior model on the same data.
+//!
+//! The optimiser ([`crate::optimizer`]) uses it by fitting the kernel
+//! hyperparameters on the residuals `y - s p(X)` and predicting
+//! `s p(x) + g(x)`; the uncertainty of `p` and of `s` is not added to the
+//! posterior variance.
+//!
+//! Why this and not an ensemble of the earlier subjects' models (RGPE,
+//! Feurer, Letham and Bakshy 2018): with 8-40 noisy evaluations per person
+//! in six dimensions, each earlier person's own model is weak, and a
+//! ranking loss on 8 exploration points hardly separates them; one pooled
+//! model and one weight are estimated from all the data and have a closed
+//! form, so a resumed session recomputes them exactly.
+//!
+//! # References
+//! - C. E. Rasmussen and C. K. I. Williams (2006), *Gaussian Processes for
+//!   Machine Learning*, 2.7 (explicit basis functions).
+//! - M. Feurer, B. Letham and E. Bakshy (2018), Scalable meta-learning for
+//!   Bayesian optimization using ranking-weighted Gaussian process
+//!   ensembles, AutoML workshop (RGPE).
+
+use serde::{Deserialize, Serialize};
+
+use crate::fit::{FitError, FitParams, FittedGp};
+use crate::gp::{Gp, GpData, GpError, Hyperparameters};
+use crate::linalg::JitterPolicy;
+
+/// The largest weight `s` of the prior mean.
+pub const MAX_WEIGHT: f64 = 3.0;
+
+/// Why a population prior could not be built or used.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum TransferError {
+    /// No earlier subject has an evaluation.
+    #[error("a prior needs at least one earlier subject with at least two evaluations")]
+    NoData,
+    /// A subject's evaluations do not fit the space.
+    #[error("earlier subject `{label}`: {reason}")]
+    BadSubject {
+        /// The subject's label (e.g. its journal's file name).
+        label: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A setting is out of range.
+    #[error("prior: `{field}` = {value} is out of range (allowed: {allowed})")]
+    BadConfig {
+        /// The field.
+        field: &'static str,
+        /// The value given.
+        value: f64,
+        /// The allowed range.
+        allowed: &'static str,
+    },
+    /// The pooled model could not be fitted.
+    #[error("fitting the population model: {0}")]
+    Fit(#[from] FitError),
+    /// The pooled model could not be built.
+    #[error("population model: {0}")]
+    Gp(#[from] GpError),
+}
+
+/// One earlier subject's finished evaluations.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PriorSubject {
+    /// Where they come from (a journal's file name, a member's index).
+    pub label: String,
+    /// The settings, in the unit cube of the parameter space.
+    pub x: Vec<Vec<f64>>,
+    /// The estimated costs.
+    pub mean: Vec<f64>,
+    /// Their variances.
+    pub variance: Vec<f64>,
+}
+
+/// The weight prior `N(weight_mean, weight_sd^2)` and the fit's seed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PriorSettings {
+    /// Prior mean `s_0` of the weight, in `[0, 3]` (default 1: the new
+    /// person is like the population).
+    pub weight_mean: f64,
+    /// Prior sd `tau` of the weight, in `(0, 10]` (default 0.5).
+    pub weight_sd: f64,
+    /// Seed of the pooled fit's starts.
+    pub seed: u32,
+}
+
+impl Default for PriorSettings {
+    fn default() -> Self {
+        Self {
+            weight_mean: 1.0,
+            weight_sd: 0.5,
+            seed: 0,
+        }
+    }
+}
+
+impl PriorSettings {
+    /// Validate.
+    ///
+    /// # Errors
+    /// [`TransferError::BadConfig`] naming the field and its range.
+    pub fn check(&self) -> Result<(), TransferError> {
+        if !(self.weight_mean.is_finite() && (0.0..=MAX_WEIGHT).contains(&self.weight_mean)) {
+            return Err(TransferError::BadConfig {
+                field: "weight_mean",
+                value: self.weight_mean,
+                allowed: "in [0, 3]",
+            });
+        }
+        if !(self.weight_sd.is_finite() && self.weight_sd > 0.0 && self.weight_sd <= 10.0) {
+            return Err(TransferError::BadConfig {
+                field: "weight_sd",
+                value: self.weight_sd,
+                allowed: "in (0, 10]",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Who contributed to a prior.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PriorSource {
+    /// The subject's label.
+    pub label: String,
+    /// Its evaluations.
+    pub evaluations: usize,
+    /// The mean of its estimates, subtracted before pooling.
+    pub mean: f64,
+}
+
+/// A fitted population prior: the pooled, centred data and the MAP
+/// hyperparameters of their model. Plain data, so it is journaled with a
+/// session and rebuilt exactly ([`PriorMean::new`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PopulationPrior {
+    /// The earlier subjects.
+    pub sources: Vec<PriorSource>,
+    /// Pooled settings (unit cube).
+    pub x: Vec<Vec<f64>>,
+    /// Pooled centred costs.
+    pub y: Vec<f64>,
+    /// Their variances.
+    pub variance: Vec<f64>,
+    /// The pooled model's hyperparameters (data units).
+    pub hyperparameters: Hyperparameters,
+    /// The weight prior.
+    pub settings: PriorSettings,
+}
+
+impl PopulationPrior {
+    /// Centre, pool and fit the earlier subjects' evaluations in a
+    /// `dim`-dimensional unit cube. Subjects with fewer than two
+    /// evaluations are refused (one value has no shape).
+    ///
+    /// # Errors
+    /// [`TransferError::BadSubject`] for a setting of another dimension or
+    /// outside the unit cube, a non-finite value, a negative variance, or
+    /// mismatched lengths; [`TransferError::NoData`];
+    /// [`TransferError::BadConfig`]; a fit error.
+    pub fn fit(
+        subjects: &[PriorSubject],
+        dim: usize,
+        settings: PriorSettings,
+    ) -> Result<Self, TransferError> {
+        settings.check()?;
+        if subjects.is_empty() {
+            return Err(TransferError::NoData);
+        }
+        let (mut x, mut y, mut variance, mut sources) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for s in subjects {
+            let bad = |reason: String| TransferError::BadSubject {
+                label: s.label.clone(),
+                reason,
+            };
+            let n = s.mean.len();
+            if s.x.len() != n || s.variance.len() != n {
+                return Err(bad(format!(
+                    "{} settings, {} estimates and {} variances",
+                    s.x.len(),
+                    n,
+                    s.variance.len()
+                )));
+            }
+            if n < 2 {
+                return Err(bad(format!("{n} evaluation(s); at least 2 are needed")));
+            }
+            for (j, u) in s.x.iter().enumerate() {
+                if u.len() != dim {
+                    return Err(bad(format!(
+                        "evaluation {j} has {} parameters, the space has {dim}",
+                        u.len()
+                    )));
+                }
+                if u.iter().any(|v| !(0.0..=1.0).contains(v)) {
+                    return Err(bad(format!("evaluation {j} is outside the space")));
+                }
+                if !(s.mean[j].is_finite() && s.variance[j].is_finite() && s.variance[j] >= 0.0) {
+                    return Err(bad(format!(
+                        "evaluation {j}: estimate {} with variance {}",
+                        s.mean[j], s.variance[j]
+                    )));
+                }
+            }
+            let mean = s.mean.iter().sum::<f64>() / n as f64;
+            x.extend(s.x.iter().cloned());
+            y.extend(s.mean.iter().map(|v| v - mean));
+            variance.extend_from_slice(&s.variance);
+            sources.push(PriorSource {
+                label: s.label.clone(),
+                evaluations: n,
+                mean,
+            });
+        }
+        let config = FitParams {
+            learn_noise: true,
+            seed: settings.seed,
+            ..FitParams::default()
+        }
+        .check()?;
+        let data = GpData::from_rows(&x, &y, &variance)?;
+        let fitted = FittedGp::fit(data, &config)?;
+        Ok(Self {
+            sources,
+            x,
+            y,
+            variance,
+            hyperparameters: fitted.hyperparameters().clone(),
+            settings,
+        })
+    }
+
+    /// The input dimension.
+    pub fn dim(&self) -> usize {
+        self.hyperparameters.dim()
+    }
+}
+
+/// A [`PopulationPrior`] ready to evaluate: `p(x)`, the pooled posterior
+/// mean less its constant.
+#[derive(Debug, Clone)]
+pub struct PriorMean {
+    spec: PopulationPrior,
+    gp: Gp,
+}
+
+impl PriorMean {
+    /// Build the pooled model from the journaled data and hyperparameters.
+    ///
+    /// # Errors
+    /// [`TransferError::Gp`] for inconsistent data, [`TransferError::BadConfig`]
+    /// for a bad weight prior.
+    pub fn new(spec: PopulationPrior) -> Result<Self, TransferError> {
+        spec.settings.check()?;
+        let data = GpData::from_rows(&spec.x, &spec.y, &spec.variance)?;
+        let gp = Gp::new(data, &spec.hyperparameters, JitterPolicy::default())?;
+        Ok(Self { spec, gp })
+    }
+
+    /// The prior it was built from.
+    pub fn spec(&self) -> &PopulationPrior {
+        &self.spec
+    }
+
+    /// The input dimension.
+    pub fn dim(&self) -> usize {
+        self.spec.dim()
+    }
+
+    /// `p(u)` at a unit-cube point.
+    ///
+    /// # Errors
+    /// [`GpError`] for a point of the wrong length or a non-finite one.
+    pub fn value(&self, u: &[f64]) -> Result<f64, GpError> {
+        let mut g = vec![0.0; u.len()];
+        self.value_with_grad(u, &mut g)
+    }
+
+    /// `p(u)` and `dp/du` into `grad`.
+    ///
+    /// # Errors
+    /// As [`PriorMean::value`], and a gradient buffer of the wrong length.
+    pub fn value_with_grad(&self, u: &[f64], grad: &mut [f64]) -> Result<f64, GpError> {
+        Ok(self.gp.mean_with_grad(u, grad)? - self.spec.hyperparameters.mean())
+    }
+}
+
+/// The posterior mode `(m, s)` of the constant and the prior weight for
+/// observations `y` with prior-mean values `p` under the covariance of
+/// `gp` (its data's inputs and noise and its kernel; its observations and
+/// mean are not used), weight prior `N(s0, tau^2)`, `s` clamped to
+/// `[0, MAX_WEIGHT]`.
+///
+/// # Errors
+/// [`GpError::DimensionMismatch`] when `y` or `p` do not have one entry per
+/// training point of `gp`, or a solve error.
+pub fn weight_posterior(
+    gp: &Gp,
+    y: &[f64],
+    p: &[f64],
+    settings: &PriorSettings,
+) -> Result<(f64, f64), GpError> {
+    let n = gp.len();
+    for (what, v) in [("observations", y), ("prior-mean values", p)] {
+        if v.len() != n {
+            return Err(GpError::DimensionMismatch {
+                what,
+                expected: n,
+                got: v.len(),
+            });
+        }
+    }
+    let mut c1 = vec![1.0; n];
+    gp.solve_in_place(&mut c1)?;
+    let mut cp = p.to_vec();
+    gp.solve_in_place(&mut cp)?;
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let prec = 1.0 / (settings.weight_sd * settings.weight_sd);
+    let a11 = c1.iter().sum::<f64>();
+    let a12 = dot(&c1, p);
+    let a22 = dot(&cp, p) + prec;
+    let b1 = dot(&c1, y);
+    let b2 = dot(&cp, y) + settings.weight_mean * prec;
+    let det = a11 * a22 - a12 * a12;
+    let s = if det > 0.0 && a11 > 0.0 {
+        (a11 * b2 - a12 * b1) / det
+    } else {
+        settings.weight_mean
+    };
+    let s = if s.is_finite() {
+        s.clamp(0.0, MAX_WEIGHT)
+    } else {
+        settings.weight_mean
+    };
+    let m = (b1 - a12 * s) / a11;
+    Ok((m, s))
+}
+
+/// The model's residual observations `y_i - s p_i`.
+pub fn residuals(y: &[f64], p: &[f64], s: f64) -> Vec<f64> {
+    y.iter().zip(p).map(|(y, p)| y - s * p).collect()
+}
+
+/// The hyperparameters `h` with the constant mean `m`.
+///
+/// # Errors
+/// [`GpError::BadHyperparameter`] for a non-finite `m`.
+pub fn with_mean(h: &Hyperparameters, m: f64) -> Result<Hyperparameters, GpError> {
+    Hyperparameters::new(
+        h.kernel(),
+        h.lengthscales().to_vec(),
+        h.signal_variance(),
+        m,
+        h.noise_variance(),
+    )
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,281 @@
+//! Priors from earlier subjects: `[prior]` of the experiment config, and
+//! reading earlier sessions' journals into a [`PopulationPrior`]
+//! ([`hilbo_core::transfer`] has the model).
+//!
+//! ```toml
+//! [prior]
+//! from = ["p01.sqlite", "p02.sqlite", "p03.sqlite"]
+//! weight_mean = 1.0   # prior mean of the weight s, in [0, 3]
+//! weight_sd = 0.5     # its prior sd, in (0, 10]
+//! ```
+//!
+//! Every evaluation an earlier session told its optimiser (exploration and
+//! optimisation, with an estimate) enters the prior, as its setting in the
+//! unit cube of the search space, its estimate and its variance. A
+//! journal that cannot be opened, that is not a hilbo journal, whose
+//! search space (the parameters' names and bounds with the force cap)
+//! differs from the new session's or that
+//! has fewer than two such evaluations is refused naming the file.
+//!
+//! The journals are read once, when the session is created
+//! ([`PriorSpec::load`], `hilbo run`): the fitted prior (the pooled data and
+//! the pooled model's hyperparameters) is stored in `prior.fitted` of the
+//! config, which the session's journal keeps, so a resume and a replay
+//! rebuild the same prior without the earlier files and reproduce every
+//! decision.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use hilbo_core::space::Space;
+use hilbo_core::transfer::{PopulationPrior, PriorSettings, PriorSubject};
+
+use crate::config::{ConfigError, ExperimentConfig};
+use crate::engine::EvaluationRecord;
+use crate::journal::Journal;
+
+/// `[prior]`: priors from earlier subjects.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PriorSpec {
+    /// Journals of earlier subjects' sessions.
+    pub from: Vec<String>,
+    /// Prior mean of the prior's weight `s`, in `[0, 3]` (default 1).
+    pub weight_mean: f64,
+    /// Prior sd of the weight, in `(0, 10]` (default 0.5).
+    pub weight_sd: f64,
+    /// The prior fitted from `from` when the session was created (written
+    /// by [`PriorSpec::load`]; kept in the journal's config).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fitted: Option<PopulationPrior>,
+}
+
+impl Default for PriorSpec {
+    fn default() -> Self {
+        let d = PriorSettings::default();
+        Self {
+            from: Vec::new(),
+            weight_mean: d.weight_mean,
+            weight_sd: d.weight_sd,
+            fitted: None,
+        }
+    }
+}
+
+/// Why a prior could not be built.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PriorError {
+    /// A journal could not be read or does not fit the session.
+    #[error("prior from {path}: {reason}")]
+    Journal {
+        /// The journal.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A `[prior]` field is out of range, or the new session's config is
+    /// bad.
+    #[error("{0}")]
+    Config(#[from] ConfigError),
+    /// The pooled model could not be fitted.
+    #[error("prior: {0}")]
+    Fit(#[from] hilbo_core::transfer::TransferError),
+}
+
+impl PriorSpec {
+    /// The weight prior and the fit's seed.
+    ///
+    /// # Errors
+    /// [`ConfigError::Field`] naming `prior.weight_mean` or
+    /// `prior.weight_sd` and its range.
+    pub fn settings(&self, seed: u32) -> Result<PriorSettings, ConfigError> {
+        let s = PriorSettings {
+            weight_mean: self.weight_mean,
+            weight_sd: self.weight_sd,
+            seed,
+        };
+        s.check().map_err(|e| match e {
+            hilbo_core::transfer::TransferError::BadConfig {
+                field,
+                value,
+                allowed,
+            } => ConfigError::Field {
+                field: format!("prior.{field}"),
+                value: value.to_string(),
+                allowed: allowed.to_string(),
+            },
+            other => ConfigError::Field {
+                field: "prior".into(),
+                value: String::new(),
+                allowed: other.to_string(),
+            },
+        })?;
+        Ok(s)
+    }
+
+    /// Read the journals of `from` (relative paths against `base`) and fit
+    /// the prior in the space of `config`, into `fitted`.
+    ///
+    /// # Errors
+    /// [`PriorError::Journal`] naming the file, [`PriorError::Config`] for
+    /// a bad `[prior]` or config, [`PriorError::Fit`].
+    pub fn load(&mut self, config: &ExperimentConfig, base: &Path) -> Result<(), PriorError> {
+        if self.from.is_empty() {
+            return Err(ConfigError::Field {
+                field: "prior.from".into(),
+                value: "[]".into(),
+                allowed: "at least one journal of an earlier session".into(),
+            }
+            .into());
+        }
+        let mut plain = config.clone();
+        plain.prior = None;
+        let space = plain.check()?.search_space().clone();
+        let settings = self.settings(crate::config::fold_seed(config.seed))?;
+        let mut subjects = Vec::new();
+        for f in &self.from {
+            let path = base.join(f);
+            subjects.push(read_journal(&path, &space)?);
+        }
+        self.fitted = Some(PopulationPrior::fit(&subjects, space.dim(), settings)?);
+        Ok(())
+    }
+}
+
+/// Fit the prior of a new session: from `cli` (the `--prior-from`
+/// journals, relative to the working directory; they replace
+/// `prior.from`), else from the config's own `prior.from` (relative to
+/// `config_dir`, the config file's directory) unless it is fitted already.
+/// Without either, nothing changes.
+///
+/// # Errors
+/// As [`PriorSpec::load`].
+pub fn prepare(
+    config: &mut ExperimentConfig,
+    cli: &[std::path::PathBuf],
+    config_dir: &Path,
+) -> Result<(), PriorError> {
+    let (mut spec, base) = match config.prior.take() {
+        Some(mut spec) if !cli.is_empty() => {
+            spec.from = cli.iter().map(|p| p.display().to_string()).collect();
+            spec.fitted = None;
+            (spec, Path::new("."))
+        }
+        None if !cli.is_empty() => (
+            PriorSpec {
+                from: cli.iter().map(|p| p.display().to_string()).collect(),
+                ..PriorSpec::default()
+            },
+            Path::new("."),
+        ),
+        Some(spec) if spec.fitted.is_none() => (spec, config_dir),
+        other => {
+            config.prior = other;
+            return Ok(());
+        }
+    };
+    spec.load(config, base)?;
+    config.prior = Some(spec);
+    Ok(())
+}
+
+/// The told evaluations of an earlier session as a prior subject: the
+/// settings in the unit cube of `space`, the estimates and variances.
+/// Records of the same evaluation index (a resumed session writes its rows
+/// again) count once, the last one.
+///
+/// # Errors
+/// A message when a told setting is outside `space`.
+pub fn subject_from_records(
+    label: &str,
+    records: &[EvaluationRecord],
+    space: &Space,
+) -> Result<PriorSubject, String> {
+    let mut by_index = std::collections::BTreeMap::new();
+    for r in records {
+        if let (true, Some(e)) = (r.told, r.estimate) {
+            by_index.insert(r.index, (r.setting.clone(), e));
+        }
+    }
+    let mut s = PriorSubject {
+        label: label.to_string(),
+        x: Vec::new(),
+        mean: Vec::new(),
+        variance: Vec::new(),
+    };
+    for (i, (x, e)) in by_index {
+        let u = space
+            .to_unit(&x)
+            .map_err(|err| format!("evaluation {i}: {err}"))?;
+        s.x.push(u);
+        s.mean.push(e.mean());
+        s.variance.push(e.variance());
+    }
+    Ok(s)
+}
+
+/// An earlier session's journal as a prior subject, in the unit cube of
+/// `space`, the search space of the new session (the parameter space with
+/// the force cap as its upper force bound).
+///
+/// # Errors
+/// [`PriorError::Journal`] naming the file: it cannot be opened, it is not
+/// a hilbo journal, its parameter space differs from `space`, or it has
+/// fewer than two told evaluations.
+pub fn read_journal(path: &Path, space: &Space) -> Result<PriorSubject, PriorError> {
+    let fail = |reason: String| PriorError::Journal {
+        path: path.display().to_string(),
+        reason,
+    };
+    if !path.exists() {
+        return Err(fail("no such file".into()));
+    }
+    let j = Journal::open_read_only(path).map_err(|e| fail(e.to_string()))?;
+    let config: ExperimentConfig = j
+        .config()
+        .map_err(|e| fail(format!("its config cannot be read: {e}")))?;
+    let mut plain = config;
+    plain.prior = None;
+    let theirs = plain
+        .check()
+        .map_err(|e| fail(format!("its config is refused: {e}")))?
+        .search_space()
+        .clone();
+    if &theirs != space {
+        return Err(fail(format!(
+            "its parameter space ({}) is not this session's ({})",
+            describe(&theirs),
+            describe(space)
+        )));
+    }
+    let rows = j
+        .evaluations::<EvaluationRecord>()
+        .map_err(|e| fail(e.to_string()))?;
+    let records: Vec<EvaluationRecord> = rows.into_iter().map(|r| r.payload).collect();
+    let label = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| path.display().to_string());
+    let s = subject_from_records(&label, &records, space).map_err(fail)?;
+    if s.mean.len() < 2 {
+        return Err(fail(format!(
+            "{} told evaluation(s); a prior needs at least 2",
+            s.mean.len()
+        )));
+    }
+    Ok(s)
+}
+
+fn describe(space: &Space) -> String {
+    space
+        .parameters()
+        .iter()
+        .map(|p| format!("{} {}..{}", p.name(), p.lower(), p.upper()))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,161 @@
+use std::path::PathBuf;
+
+use super::*;
+use crate::config::{ExperimentConfig, ExplorationSpec};
+use crate::engine::{Action, Engine, Event};
+use crate::runner::{NoHooks, RunOptions, run_virtual};
+
+/// A short session: 4 exploration points, 4 minutes of optimisation.
+fn short(seed: u64) -> ExperimentConfig {
+    ExperimentConfig {
+        seed,
+        exploration: ExplorationSpec::Count(4),
+        budget_min: 4.0,
+        break_min: 0.0,
+        ..ExperimentConfig::default()
+    }
+}
+
+/// Run `config` on its virtual subject into a new journal in `dir`.
+fn session(dir: &Path, name: &str, config: ExperimentConfig) -> (PathBuf, crate::engine::Summary) {
+    let path = dir.join(name);
+    let options = RunOptions {
+        journal: Some(path.clone()),
+        ..RunOptions::default()
+    };
+    let summary = run_virtual(config, &options, None, &mut NoHooks).unwrap();
+    (path, summary)
+}
+
+/// The told evaluations and proposals of a session, recorded by hooks.
+#[derive(Default)]
+struct Told(Vec<Vec<f64>>, Option<f64>);
+
+impl crate::runner::SessionHooks for Told {
+    fn observe(&mut self, engine: &Engine, _: &Event, actions: &[Action], _: bool) {
+        for a in actions {
+            if let Action::EvaluationFinished(r) = a {
+                if r.told {
+                    self.0.push(r.setting.clone());
+                }
+            }
+        }
+        self.1 = engine.optimizer().prior_weight();
+    }
+}
+
+/// Earlier journals become a prior in the config; the session journals
+/// the fitted prior, uses it (a weight, other proposals than without), and
+/// a resume reproduces every decision after the earlier journals are gone.
+#[test]
+fn journals_become_a_prior_that_a_resume_reproduces() {
+    let dir = tempfile::tempdir().unwrap();
+    let earlier: Vec<String> = (0..3)
+        .map(|k| {
+            let (p, _) = session(dir.path(), &format!("p{k}.sqlite"), short(10 + k));
+            p.file_name().unwrap().to_string_lossy().into_owned()
+        })
+        .collect();
+    let mut config = short(20);
+    let mut spec = PriorSpec {
+        from: earlier.clone(),
+        ..PriorSpec::default()
+    };
+    spec.load(&config, dir.path()).unwrap();
+    let fitted = spec.fitted.clone().unwrap();
+    assert_eq!(fitted.sources.len(), 3);
+    assert!(fitted.sources.iter().all(|s| s.evaluations >= 4));
+    assert_eq!(fitted.sources[0].label, "p0.sqlite");
+    config.prior = Some(spec);
+
+    let path = dir.path().join("new.sqlite");
+    let options = RunOptions {
+        journal: Some(path.clone()),
+        ..RunOptions::default()
+    };
+    let mut with = Told::default();
+    let a = run_virtual(config.clone(), &options, None, &mut with).unwrap();
+    assert!(with.1.is_some(), "the optimiser has a prior weight");
+    let mut without = Told::default();
+    run_virtual(short(20), &RunOptions::default(), None, &mut without).unwrap();
+    assert_eq!(with.0[..4], without.0[..4], "same exploration");
+    assert_ne!(with.0, without.0, "the prior changes the proposals");
+
+    // The journal keeps the fitted prior.
+    let j = Journal::open_read_only(&path).unwrap();
+    let journaled: ExperimentConfig = j.config().unwrap();
+    assert_eq!(journaled.prior.unwrap().fitted.unwrap(), fitted);
+    drop(j);
+
+    for f in &earlier {
+        std::fs::remove_file(dir.path().join(f)).unwrap();
+    }
+    let resume = RunOptions {
+        journal: Some(path.clone()),
+        resume: true,
+        ..RunOptions::default()
+    };
+    let mut again = Told::default();
+    let b = run_virtual(short(99), &resume, None, &mut again).unwrap();
+    assert_eq!(a, b);
+    assert_eq!(with.0, again.0);
+}
+
+#[test]
+fn bad_journals_and_fields_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = short(1);
+    let load = |from: &[&str], config: &ExperimentConfig| {
+        let mut spec = PriorSpec {
+            from: from.iter().map(|s| s.to_string()).collect(),
+            ..PriorSpec::default()
+        };
+        spec.load(config, dir.path()).map(|_| spec)
+    };
+    let e = load(&["missing.sqlite"], &config).unwrap_err().to_string();
+    assert!(
+        e.contains("missing.sqlite") && e.contains("no such file"),
+        "{e}"
+    );
+    std::fs::write(dir.path().join("text.sqlite"), "not a journal").unwrap();
+    let e = load(&["text.sqlite"], &config).unwrap_err().to_string();
+    assert!(e.contains("text.sqlite"), "{e}");
+    let e = load(&[], &config).unwrap_err().to_string();
+    assert!(e.contains("prior.from"), "{e}");
+
+    // A journal over another parameter space.
+    let mut other = short(2);
+    other.max_peak_force_n = 200.0;
+    session(dir.path(), "other.sqlite", other);
+    let e = load(&["other.sqlite"], &config).unwrap_err().to_string();
+    assert!(
+        e.contains("other.sqlite") && e.contains("parameter space"),
+        "{e}"
+    );
+
+    // A [prior] that was not loaded, a bad weight prior, MCMC.
+    let mut c = short(1);
+    c.prior = Some(PriorSpec {
+        from: vec!["x.sqlite".into()],
+        ..PriorSpec::default()
+    });
+    let e = c.clone().check().unwrap_err().to_string();
+    assert!(e.contains("prior.fitted"), "{e}");
+    session(dir.path(), "good.sqlite", short(3));
+    let mut spec = load(&["good.sqlite"], &config).unwrap();
+    spec.weight_sd = 0.0;
+    let mut c = short(1);
+    c.prior = Some(spec.clone());
+    let e = c.check().unwrap_err().to_string();
+    assert!(
+        e.contains("prior.weight_sd") && e.contains("(0, 10]"),
+        "{e}"
+    );
+    spec.weight_sd = 0.5;
+    let mut c = short(1);
+    c.prior = Some(spec);
+    c.clone().check().unwrap();
+    c.mcmc = true;
+    let e = c.check().unwrap_err().to_string();
+    assert!(e.contains("mcmc"), "{e}");
+}
