@@ -61,6 +61,8 @@ pub const POPULATION_SIZE: usize = 40;
 pub const POPULATION_SEED: u64 = 0x5055_4c41_0000;
 /// Smallest distance of an optimum from a bound, in unit coordinates.
 pub const BOUND_MARGIN: f64 = 0.03;
+/// Seed of member 0 of the mismatched population ([`Population::mismatched`]).
+pub const MISMATCHED_SEED: u64 = 0x4d49_534d_0000;
 /// Draws per member before giving up on an interior optimum.
 const MAX_DRAWS: usize = 200;
 
@@ -162,9 +164,31 @@ impl Member {
     /// [`SubjectError`] if the space cannot hold a subject, or
     /// [`SubjectError::Search`] if no draw has an interior optimum.
     pub fn draw(index: usize, space: &Space) -> Result<Self, SubjectError> {
-        let mut rng = ChaCha20Rng::seed_from_u64(POPULATION_SEED.wrapping_add(index as u64));
+        let mut inner = [(0.15, 0.85); DIM];
+        inner[0] = (0.30, 0.85);
+        Self::draw_with(index, space, POPULATION_SEED, &inner)
+    }
+
+    /// Member `index` of the mismatched population: the same distributions
+    /// except the ideal profile, every ideal in the top 70-85 % of its range
+    /// (late, high-force, strongly curved assistance), from another seed
+    /// ([`MISMATCHED_SEED`]).
+    ///
+    /// # Errors
+    /// As [`Member::draw`].
+    pub fn draw_mismatched(index: usize, space: &Space) -> Result<Self, SubjectError> {
+        Self::draw_with(index, space, MISMATCHED_SEED, &[(0.70, 0.85); DIM])
+    }
+
+    fn draw_with(
+        index: usize,
+        space: &Space,
+        seed: u64,
+        inner: &[(f64, f64); DIM],
+    ) -> Result<Self, SubjectError> {
+        let mut rng = ChaCha20Rng::seed_from_u64(seed.wrapping_add(index as u64));
         for _ in 0..MAX_DRAWS {
-            let m = Self::draw_once(index, space, &mut rng)?;
+            let m = Self::draw_once(index, space, inner, &mut rng)?;
             if min_bound_distance(m.subject.optimum(), space) >= BOUND_MARGIN {
                 return Ok(m);
             }
@@ -172,12 +196,15 @@ impl Member {
         Err(SubjectError::Search)
     }
 
-    fn draw_once(index: usize, space: &Space, rng: &mut ChaCha20Rng) -> Result<Self, SubjectError> {
+    fn draw_once(
+        index: usize,
+        space: &Space,
+        inner: &[(f64, f64); DIM],
+        rng: &mut ChaCha20Rng,
+    ) -> Result<Self, SubjectError> {
         let no_assistance_w = uniform(rng, 300.0, 420.0);
         let reduction = uniform(rng, 0.20, 0.35);
-        let mut inner = [(0.15, 0.85); DIM];
-        inner[0] = (0.30, 0.85);
-        let ideal = draw_ideal(rng, space, &inner)?;
+        let ideal = draw_ideal(rng, space, inner)?;
         let sensitivity = uniform(rng, 0.75, 1.33);
         let widths = [
             1.0,
@@ -252,6 +279,19 @@ impl Population {
     pub fn new(space: &Space) -> Result<Self, SubjectError> {
         let members = (0..POPULATION_SIZE)
             .map(|i| Member::draw(i, space))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self { members })
+    }
+
+    /// A deliberately mismatched population of [`POPULATION_SIZE`] members
+    /// ([`Member::draw_mismatched`]): people unlike the population's, whose
+    /// finished sessions make a misleading prior for its members.
+    ///
+    /// # Errors
+    /// As [`Population::new`].
+    pub fn mismatched(space: &Space) -> Result<Self, SubjectError> {
+        let members = (0..POPULATION_SIZE)
+            .map(|i| Member::draw_mismatched(i, space))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Self { members })
     }
@@ -390,5 +430,37 @@ mod tests {
         assert_eq!("all".parse::<Subset>().unwrap(), Subset::All);
         assert!("half".parse::<Subset>().is_err());
         assert_eq!(Subset::HeldOut.to_string(), "held-out");
+    }
+
+    /// The mismatched population's optima sit in the top of every timing
+    /// and curvature range, where few of the population's members have
+    /// theirs; it is seeded apart from the population.
+    #[test]
+    fn the_mismatched_population_is_unlike_the_population() {
+        let s = space();
+        let unit = |m: &Member, j: usize| {
+            let p = &s.parameters()[j];
+            (m.subject.optimum()[j] - p.lower()) / p.width()
+        };
+        let mismatched: Vec<Member> = (0..6)
+            .map(|i| Member::draw_mismatched(i, &s).unwrap())
+            .collect();
+        for m in &mismatched {
+            for j in 1..DIM {
+                assert!(
+                    unit(m, j) > 0.6,
+                    "member {}, parameter {j}: {}",
+                    m.index,
+                    unit(m, j)
+                );
+            }
+        }
+        let ordinary: Vec<Member> = (0..6).map(|i| Member::draw(i, &s).unwrap()).collect();
+        let inside = ordinary
+            .iter()
+            .filter(|m| (1..DIM).all(|j| unit(m, j) > 0.6))
+            .count();
+        assert_eq!(inside, 0);
+        assert_ne!(mismatched[0].session_seed, ordinary[0].session_seed);
     }
 }

@@ -213,3 +213,94 @@ fn sessions_report_their_evaluations_against_the_truth() {
     assert!(!out.status.success());
     assert!(stderr(&out).contains("--noise-scale"), "{}", stderr(&out));
 }
+
+/// A configuration with `[prior]` meets every member with a prior from
+/// earlier members of the other half (a final weight is reported), the
+/// mismatched and inverted priors are other sessions, and a contrast
+/// across budgets pairs the members; a bad contrast or label is refused
+/// before any session.
+#[test]
+fn priors_come_from_the_other_half_and_contrasts_pair_across_budgets() {
+    let dir = tempfile::tempdir().unwrap();
+    let plain = write(dir.path(), "plain.toml", &small_experiment(1, 1.0, ""));
+    let prior = write(
+        dir.path(),
+        "prior.toml",
+        &format!("{}\n[prior]\n", small_experiment(1, 1.0, "")),
+    );
+    let p = |label: &str| format!("{label}={}", s(&prior));
+    let (a, b, c) = (p("prior"), p("mismatched"), p("inverted"));
+    let r = study(&[
+        "--subjects",
+        "held-out",
+        "--config",
+        s(&plain),
+        "--config",
+        &a,
+        "--config",
+        &b,
+        "--config",
+        &c,
+        "--mismatched-prior",
+        "mismatched",
+        "--inverted-prior",
+        "inverted",
+        "--prior-subjects",
+        "2",
+        "--prior-budget",
+        "2",
+        "--contrast",
+        "prior@1-plain@2",
+    ]);
+    let sessions = r["sessions"].as_array().unwrap();
+    let find = |config: &str, subject: u64, budget: f64| {
+        sessions
+            .iter()
+            .find(|t| t["config"] == config && t["subject"] == subject && t["budget_min"] == budget)
+            .unwrap()
+            .clone()
+    };
+    for sess in sessions {
+        let with_prior = sess["config"] != "plain";
+        assert_eq!(!sess["prior_weight"].is_null(), with_prior, "{sess}");
+    }
+    let recommended = |c: &str| find(c, 1, 2.0)["recommended"].clone();
+    assert_ne!(recommended("prior"), recommended("inverted"));
+    let contrast = &r["contrasts"][0];
+    assert_eq!(contrast["a"], serde_json::json!(["prior", 1.0]));
+    assert_eq!(contrast["difference"]["n"], 2);
+    let by_hand: f64 = [1u64, 3]
+        .iter()
+        .map(|m| {
+            find("prior", *m, 1.0)["share"].as_f64().unwrap()
+                - find("plain", *m, 2.0)["share"].as_f64().unwrap()
+        })
+        .sum::<f64>()
+        / 2.0;
+    assert!((contrast["difference"]["mean"].as_f64().unwrap() - by_hand).abs() < 1e-12);
+
+    for bad in [
+        vec!["--contrast", "prior@3-plain@2"],
+        vec!["--contrast", "prior-plain"],
+        vec!["--mismatched-prior", "plain"],
+    ] {
+        let mut args = vec![
+            "study",
+            "--subjects",
+            "held-out",
+            "--limit",
+            "1",
+            "--budgets",
+            "1,2",
+            "--config",
+            s(&plain),
+            "--config",
+            &a,
+        ];
+        args.extend_from_slice(&bad);
+        let out = hilbo(&args);
+        assert!(!out.status.success(), "{bad:?}");
+        let e = stderr(&out);
+        assert!(e.contains(bad[0]), "{bad:?}: {e}");
+    }
+}

@@ -62,6 +62,12 @@ pub struct Args {
     /// Do not serve the dashboard.
     #[arg(long)]
     no_dashboard: bool,
+    /// Journals of earlier subjects' sessions: their evaluations inform
+    /// this person's model through a population prior mean whose weight
+    /// falls as this person's data disagree (`[prior]` of the config,
+    /// `docs/priors.md`). Replaces the config's `prior.from`.
+    #[arg(long, num_args = 1.., value_name = "JOURNAL", conflicts_with = "resume")]
+    prior_from: Vec<PathBuf>,
 }
 
 /// Start the dashboard and say where it is (on stderr under `--json`).
@@ -218,6 +224,13 @@ fn plan(args: &Args) -> anyhow::Result<Plan> {
         if let Some(b) = args.budget_min {
             config.budget_min = b;
         }
+        let config_dir = args
+            .config
+            .as_deref()
+            .and_then(|p| p.parent())
+            .map(PathBuf::from)
+            .unwrap_or_default();
+        hilbo_lab::prior::prepare(&mut config, &args.prior_from, &config_dir)?;
         (config, None)
     };
     let source_text = args
@@ -312,6 +325,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if checked.mcmc() { "on" } else { "off" },
             plan.journal.display()
         );
+        if let Some(p) = checked.prior() {
+            let labels: Vec<&str> = p.sources.iter().map(|s| s.label.as_str()).collect();
+            println!(
+                "hilbo run: prior from {} earlier subjects ({} evaluations: {}), weight prior N({}, {}^2)",
+                p.sources.len(),
+                p.y.len(),
+                labels.join(", "),
+                p.settings.weight_mean,
+                p.settings.weight_sd
+            );
+        }
     }
     let mut console = build_hooks(&args);
     let dashboard = start_dashboard(&args)?;

@@ -30,6 +30,19 @@
 //! loses from what the search never found; `--noise-scale` scales every
 //! member's breath noise.
 //!
+//! A configuration with a `[prior]` table (its `from` is ignored) meets
+//! every member with a prior from earlier subjects: the finished sessions
+//! (the default configuration, `--prior-budget` minutes, each member's own
+//! seeds) of `--prior-subjects` members of the *other* half, members
+//! `i + 1, i + 3, ...` (mod 40), so a held-out member's prior comes from
+//! tuning members only. A configuration named by `--mismatched-prior` takes
+//! those members from the mismatched population instead
+//! ([`Population::mismatched`]: every ideal in the top 70-85 % of its
+//! range), people unlike the ones it is tested on; one named by
+//! `--inverted-prior` takes the population's earlier sessions with every
+//! evaluation's deviation from its subject's mean negated, a prior that
+//! points at the worst settings.
+//!
 //! The variant `earlier-studies` is the protocol of the earlier studies,
 //! run outside the engine on the same breath streams: the same exploration
 //! design, fixed 2-minute windows, the fixed-tau (42 s) least-squares
@@ -46,16 +59,20 @@ use hilbo_core::estimate::{Estimator, FixedTauLeastSquares, LeastSquaresConfig};
 use hilbo_core::optimizer::Optimizer;
 use hilbo_core::space::Space;
 use hilbo_core::stopping::RuleKind;
+use hilbo_core::transfer::{PopulationPrior, PriorSettings, PriorSubject};
 use hilbo_lab::clock::Speed;
 use hilbo_lab::config::ExperimentConfig;
 use hilbo_lab::device::{DeviceCommand, ProfileParams};
 use hilbo_lab::mcmc_proposer::McmcProposer;
 use hilbo_lab::runner::{BackgroundProposer, RunOptions, run_virtual};
 use hilbo_lab::virtual_source::{VirtualBreaths, VirtualConfig};
-use hilbo_sim::population::{Member, Population, Subset};
+use hilbo_sim::population::{Member, POPULATION_SIZE, Population, Subset};
 use hilbo_sim::study::{DEFAULT_RESAMPLES, Described, describe, paired};
 
 use crate::output::print_json;
+
+mod priors;
+use priors::{Contrast, check_without_prior, member_priors, parse_contrast, prior_kind};
 
 /// Arguments of `hilbo study`.
 #[derive(Debug, clap::Args)]
@@ -106,6 +123,26 @@ pub struct Args {
     /// Also write the JSON report to this file.
     #[arg(long)]
     save: Option<PathBuf>,
+    /// Earlier subjects in the prior of a configuration with `[prior]`, in
+    /// 1..=20.
+    #[arg(long, default_value_t = 5)]
+    prior_subjects: usize,
+    /// Optimisation budget (min) of the earlier subjects' sessions.
+    #[arg(long, default_value_t = 40.0)]
+    prior_budget: f64,
+    /// A configuration (label) whose prior comes from the mismatched
+    /// population. Repeatable.
+    #[arg(long, value_name = "LABEL")]
+    mismatched_prior: Vec<String>,
+    /// A configuration (label) whose prior is the earlier subjects'
+    /// landscape turned upside down (every evaluation's deviation from its
+    /// subject's mean negated): the worst possible prior. Repeatable.
+    #[arg(long, value_name = "LABEL")]
+    inverted_prior: Vec<String>,
+    /// A paired difference across budgets, `A@8-B@16`: configuration `A`
+    /// at 8 minutes minus `B` at 16, member by member. Repeatable.
+    #[arg(long, value_name = "A@MIN-B@MIN")]
+    contrast: Vec<String>,
 }
 
 /// How a configuration is run.
@@ -162,10 +199,7 @@ fn variants(args: &Args) -> anyhow::Result<Vec<Variant>> {
             .with_context(|| format!("reading {}", path.display()))?;
         let config =
             ExperimentConfig::from_toml(&text).with_context(|| format!("in {}", path.display()))?;
-        config
-            .clone()
-            .check()
-            .with_context(|| format!("in {}", path.display()))?;
+        check_without_prior(&config).with_context(|| format!("in {}", path.display()))?;
         out.push(Variant {
             label,
             protocol: Protocol::Engine(Box::new(config)),
@@ -220,6 +254,8 @@ pub struct SessionResult {
     pub model_minimum_share: f64,
     /// The share of the minimiser of posterior mean + 1 sd over the space.
     pub model_lowest_bound_share: f64,
+    /// The prior's weight at the end of the session (with a prior only).
+    pub prior_weight: Option<f64>,
     /// Every finished evaluation (engine sessions only).
     pub evaluations: Vec<EvaluationDiagnosis>,
 }
@@ -305,8 +341,13 @@ fn run_engine(
     member: &Member,
     budget: f64,
     space: &Space,
+    prior: Option<&PopulationPrior>,
 ) -> anyhow::Result<SessionResult> {
-    let config = session_config(base, member, budget);
+    let mut config = session_config(base, member, budget);
+    if let (Some(spec), Some(p)) = (config.prior.as_mut(), prior) {
+        spec.from.clear();
+        spec.fitted = Some(p.clone());
+    }
     let checked = config.clone().check()?;
     let mut mcmc = checked
         .mcmc()
@@ -343,6 +384,7 @@ fn run_engine(
         });
     }
     let mut model_shares = [f64::NAN; 2];
+    let prior_weight = finished.1.as_ref().and_then(|o| o.prior_weight());
     if let Some(mut opt) = finished.1.take() {
         for (k, kappa) in [0.0, 1.0].into_iter().enumerate() {
             if let Ok((x, _)) = opt.lowest_bound(kappa) {
@@ -376,6 +418,7 @@ fn run_engine(
         best_measured_share,
         model_minimum_share: model_shares[0],
         model_lowest_bound_share: model_shares[1],
+        prior_weight,
         evaluations,
     })
 }
@@ -452,6 +495,7 @@ fn run_earlier_studies(
         best_measured_share: f64::NAN,
         model_minimum_share: f64::NAN,
         model_lowest_bound_share: f64::NAN,
+        prior_weight: None,
         evaluations: Vec::new(),
     })
 }
@@ -474,6 +518,8 @@ pub struct CellSummary {
     /// share is what the recommendation loses, the gap to 1 what the
     /// search did not find.
     pub best_measured: f64,
+    /// Mean over sessions of the prior's final weight (with a prior only).
+    pub mean_prior_weight: Option<f64>,
     /// Paired difference to the first configuration (fractions).
     pub versus_first: Option<Described>,
 }
@@ -496,6 +542,8 @@ pub struct StudyReport {
     pub noise_scale: f64,
     /// Per configuration and budget.
     pub cells: Vec<CellSummary>,
+    /// The `--contrast` differences.
+    pub contrasts: Vec<Contrast>,
     /// Every session.
     pub sessions: Vec<SessionResult>,
 }
@@ -541,7 +589,7 @@ pub fn markdown(r: &StudyReport) -> String {
         for b in &r.budgets {
             match cell(c, *b).and_then(|x| x.share.map(|d| (d, x))) {
                 Some((d, x)) => s.push_str(&format!(
-                    " {} / {} [{}, {}]; {} on a bound, {:.1} evals{} |",
+                    " {} / {} [{}, {}]; {} on a bound, {:.1} evals{}{} |",
                     pct(d.mean),
                     pct(d.median),
                     pct(d.mean_ci.0),
@@ -552,12 +600,38 @@ pub fn markdown(r: &StudyReport) -> String {
                         format!(", best measured {}", pct(x.best_measured))
                     } else {
                         String::new()
-                    }
+                    },
+                    x.mean_prior_weight
+                        .map(|w| format!(", prior weight {w:.2}"))
+                        .unwrap_or_default()
                 )),
                 None => s.push_str(" - |"),
             }
         }
         s.push('\n');
+    }
+    if !r.contrasts.is_empty() {
+        s.push_str("\nPaired differences across budgets (percentage points), mean [95 % CI] / median [95 % CI], better / worse subjects\n\n| contrast | difference |\n|---|---|\n");
+        for c in &r.contrasts {
+            let d = match c.difference {
+                Some(d) => format!(
+                    "{} [{}, {}] / {} [{}, {}], {}/{}",
+                    pp(d.mean),
+                    pp(d.mean_ci.0),
+                    pp(d.mean_ci.1),
+                    pp(d.median),
+                    pp(d.median_ci.0),
+                    pp(d.median_ci.1),
+                    d.positive,
+                    d.negative
+                ),
+                None => "-".into(),
+            };
+            s.push_str(&format!(
+                "| {} at {} min - {} at {} min | {d} |\n",
+                c.a.0, c.a.1, c.b.0, c.b.1
+            ));
+        }
     }
     if r.configs.len() > 1 {
         s.push_str(&format!(
@@ -613,13 +687,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let base = match &variants[0].protocol {
             Protocol::Engine(c) | Protocol::EarlierStudies(c) => c,
         };
-        base.as_ref().clone().check()?.space().clone()
+        check_without_prior(base)?.space().clone()
     };
     for v in &variants {
         let c = match &v.protocol {
             Protocol::Engine(c) | Protocol::EarlierStudies(c) => c,
         };
-        if c.as_ref().clone().check()?.space() != &space {
+        if check_without_prior(c)?.space() != &space {
             bail!(
                 "configuration {} has another parameter space: a study compares configurations on the same population",
                 v.label
@@ -654,6 +728,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads.max(1))
         .build()?;
+    for text in &args.contrast {
+        let (a, b) = parse_contrast(text)?;
+        for (label, budget) in [&a, &b] {
+            if !variants.iter().any(|v| &v.label == label) || !args.budgets.contains(budget) {
+                bail!(
+                    "--contrast {text}: the study has no configuration {label:?} at {budget} min"
+                );
+            }
+        }
+    }
+    let priors = member_priors(&args, &variants, &members, &population, &space, &pool)?;
+    let prior_of = |v: &Variant, m: &Member| -> Option<PopulationPrior> {
+        let Protocol::Engine(c) = &v.protocol else {
+            return None;
+        };
+        let spec = c.prior.as_ref()?;
+        let mut p = priors.get(&(prior_kind(&args, &v.label), m.index))?.clone();
+        p.settings.weight_mean = spec.weight_mean;
+        p.settings.weight_sd = spec.weight_sd;
+        Some(p)
+    };
     let done = std::sync::atomic::AtomicUsize::new(0);
     let total = jobs.len();
     let quiet = args.json;
@@ -662,7 +757,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|(v, m, b, rep)| {
                 let m = &replicate_of(m, *rep);
                 let r = match &v.protocol {
-                    Protocol::Engine(c) => run_engine(&v.label, c, m, *b, &space),
+                    Protocol::Engine(c) => {
+                        run_engine(&v.label, c, m, *b, &space, prior_of(v, m).as_ref())
+                    }
                     Protocol::EarlierStudies(c) => run_earlier_studies(&v.label, c, m, *b, &space),
                 }
                 .map(|mut s| {
@@ -677,7 +774,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
             .collect::<anyhow::Result<Vec<_>>>()
     })?;
-    let report = summarise(&args, subset, &members, &variants, sessions);
+    let report = summarise(&args, subset, &members, &variants, sessions)?;
     if let Some(path) = &args.save {
         std::fs::write(path, serde_json::to_string_pretty(&report)?)
             .with_context(|| format!("writing {}", path.display()))?;
@@ -696,7 +793,7 @@ fn summarise(
     members: &[&Member],
     variants: &[Variant],
     sessions: Vec<SessionResult>,
-) -> StudyReport {
+) -> anyhow::Result<StudyReport> {
     // A member's share: the mean over its replicates.
     let shares = |c: &str, b: f64| -> Vec<f64> {
         members
@@ -741,11 +838,33 @@ fn summarise(
                     / these.len().max(1) as f64,
                 best_measured: these.iter().map(|s| s.best_measured_share).sum::<f64>()
                     / these.len().max(1) as f64,
+                mean_prior_weight: {
+                    let w: Vec<f64> = these.iter().filter_map(|s| s.prior_weight).collect();
+                    (!w.is_empty()).then(|| w.iter().sum::<f64>() / w.len() as f64)
+                },
                 versus_first,
             });
         }
     }
-    StudyReport {
+    let mut contrasts = Vec::new();
+    for text in &args.contrast {
+        let (a, b) = parse_contrast(text)?;
+        for (label, budget) in [&a, &b] {
+            if !variants.iter().any(|v| &v.label == label) || !args.budgets.contains(budget) {
+                bail!(
+                    "--contrast {text}: the study has no configuration {label:?} at {budget} min"
+                );
+            }
+        }
+        let difference = paired(
+            &shares(&a.0, a.1),
+            &shares(&b.0, b.1),
+            args.resamples,
+            args.seed,
+        );
+        contrasts.push(Contrast { a, b, difference });
+    }
+    Ok(StudyReport {
         subjects: subset.to_string(),
         members: members.iter().map(|m| m.index).collect(),
         configs: variants.iter().map(|v| v.label.clone()).collect(),
@@ -753,6 +872,7 @@ fn summarise(
         replicates: args.replicates,
         noise_scale: args.noise_scale,
         cells,
+        contrasts,
         sessions,
-    }
+    })
 }

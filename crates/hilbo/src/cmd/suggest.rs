@@ -16,6 +16,11 @@
 //! latent cost at the proposed setting, in the units of the history's `mean`
 //! column.
 //!
+//! `--prior-from A.sqlite B.sqlite ...` adds a prior from earlier subjects'
+//! journals (over the same space): a population prior mean whose weight is
+//! fitted with the hyperparameters ([`hilbo_core::transfer`],
+//! `docs/priors.md`); MAP proposals only.
+//!
 //! How the proposal is computed is chosen by [`Method`] and carried out by
 //! [`propose`], so that other proposers slot in beside the MAP one.
 
@@ -61,6 +66,10 @@ pub struct Args {
         value_parser = parse_samples
     )]
     pub samples: usize,
+    /// Journals of earlier subjects' sessions over the same space: their
+    /// evaluations form a prior for the model (MAP proposals only).
+    #[arg(long, num_args = 1.., value_name = "JOURNAL", conflicts_with = "mcmc")]
+    pub prior_from: Vec<PathBuf>,
 }
 
 /// The largest `--samples`: the experiment config's cap on `mcmc_samples`.
@@ -94,6 +103,8 @@ pub struct ProposeOptions {
     pub method: Method,
     /// Seed of the quasi-random sequences.
     pub seed: u32,
+    /// A prior from earlier subjects (MAP proposals only).
+    pub prior: Option<hilbo_core::transfer::PopulationPrior>,
 }
 
 impl ProposeOptions {
@@ -107,6 +118,7 @@ impl ProposeOptions {
                 Method::Map
             },
             seed: args.seed,
+            prior: None,
         }
     }
 }
@@ -125,7 +137,10 @@ pub fn propose(
     match options.method {
         Method::Map => propose_map(history, space, options),
         Method::FullyBayesian { samples } => {
-            let mut opt = told_optimizer(history, space, options.seed)?;
+            if options.prior.is_some() {
+                anyhow::bail!("a prior from earlier subjects works with MAP proposals only");
+            }
+            let mut opt = told_optimizer(history, space, options.seed, None)?;
             // The MAP fit is the chain's warm start.
             opt.model()?;
             let config = hilbo_core::mcmc::McmcParams {
@@ -143,13 +158,19 @@ pub fn propose(
 }
 
 /// An optimiser with the default settings (and `seed`) told `history`.
-fn told_optimizer(history: &History, space: &Space, seed: u32) -> anyhow::Result<Optimizer> {
+fn told_optimizer(
+    history: &History,
+    space: &Space,
+    seed: u32,
+    prior: Option<hilbo_core::transfer::PopulationPrior>,
+) -> anyhow::Result<Optimizer> {
     let config = OptimizerParams {
         seed,
         ..OptimizerParams::default()
     }
     .check()?;
     let mut opt = Optimizer::new(space.clone(), config);
+    opt.set_prior(prior)?;
     for (i, x) in history.x.iter().enumerate() {
         opt.tell(x, history.mean[i], history.variance[i])
             .with_context(|| format!("history row {}", i + 1))?;
@@ -162,7 +183,7 @@ fn propose_map(
     space: &Space,
     options: &ProposeOptions,
 ) -> anyhow::Result<Proposal> {
-    let mut opt = told_optimizer(history, space, options.seed)?;
+    let mut opt = told_optimizer(history, space, options.seed, options.prior.clone())?;
     Ok(opt.ask()?)
 }
 
@@ -183,7 +204,22 @@ struct JsonProposal<'a> {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let space = read_space(&args.space)?;
     let history = read_history(&args.history, Some(&space))?;
-    let options = ProposeOptions::from_args(&args);
+    let mut options = ProposeOptions::from_args(&args);
+    if !args.prior_from.is_empty() {
+        let mut subjects = Vec::new();
+        for path in &args.prior_from {
+            subjects.push(hilbo_lab::prior::read_journal(path, &space)?);
+        }
+        let settings = hilbo_core::transfer::PriorSettings {
+            seed: args.seed,
+            ..hilbo_core::transfer::PriorSettings::default()
+        };
+        options.prior = Some(hilbo_core::transfer::PopulationPrior::fit(
+            &subjects,
+            space.dim(),
+            settings,
+        )?);
+    }
     let p = propose(&history, &space, &options)
         .with_context(|| format!("no proposal for the history {}", args.history.display()))?;
     if args.json {
