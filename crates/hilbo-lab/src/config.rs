@@ -772,7 +772,7 @@ fn check_prior(
         bad(
             "prior.fitted",
             "none",
-            "the prior fitted from prior.from (hilbo run, simulate and suggest fit it from --prior-from or prior.from)",
+            "the prior fitted from the journals of prior.from (hilbo run fits it from prior.from or --prior-from)",
         )
     })?;
     if fitted.dim() != space.dim() {
