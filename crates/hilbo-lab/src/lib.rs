@@ -16,6 +16,7 @@ pub mod export;
 pub mod journal;
 pub mod journal_replay;
 pub mod mcmc_proposer;
+pub mod prior;
 pub mod replay;
 pub mod runner;
 pub mod source;
