@@ -141,11 +141,13 @@ impl LiveConfig {
                     Some(p) if !p.as_os_str().is_empty() => p,
                     _ => Path::new("."),
                 };
-                let meta = std::fs::metadata(parent).map_err(open)?;
-                if !meta.is_dir() {
+                if !std::fs::metadata(parent).is_ok_and(|m| m.is_dir()) {
                     return Err(open(std::io::Error::new(
                         std::io::ErrorKind::NotFound,
-                        "its folder does not exist",
+                        format!(
+                            "its folder {} does not exist (the file itself may come later, its folder may not)",
+                            parent.display()
+                        ),
                     )));
                 }
             }
@@ -506,7 +508,8 @@ mod tests {
             .unwrap_err();
         assert!(e.to_string().contains("not a folder"), "{e}");
         let missing = dir.path().join("no/such/parvo.csv");
-        assert!(config(LiveFormat::ParvoFile, &missing).check().is_err());
+        let e = config(LiveFormat::ParvoFile, &missing).check().unwrap_err();
+        assert!(e.to_string().contains("its folder"), "{e}");
         assert!(
             config(LiveFormat::CosmedDir, &dir.path().join("none"))
                 .check()
