@@ -335,3 +335,62 @@ fn a_parvo_file_saved_again_or_rewritten_is_never_read_twice() {
         .collect();
     assert_eq!(times, expected);
 }
+
+#[test]
+fn a_live_session_killed_and_resumed_passes_over_what_the_cart_wrote_meanwhile() {
+    let all = rows(400);
+    let parvo: Vec<String> = all.iter().map(|r| r.1.parvo.clone()).collect();
+    let times: Vec<f64> = all
+        .iter()
+        .map(|r| r.1.tcp.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    write(dir.path(), "exp.toml", &small_experiment(5, 1.0, ""));
+    let file = dir.path().join("parvo.csv");
+    std::fs::write(&file, PARVO_HEAD).unwrap();
+    let mut run = spawn(dir.path(), &args("parvo-live:parvo.csv"));
+    run.wait_line("following", Duration::from_secs(120))
+        .expect("the source follows the file");
+    for line in &parvo[..40] {
+        append(&file, line);
+        std::thread::sleep(Duration::from_millis(150));
+    }
+    run.child.kill().expect("kill -9");
+    let _ = run.finish();
+    // The cart goes on writing while hilbo is down.
+    for line in &parvo[40..45] {
+        append(&file, line);
+    }
+    let mut run = spawn(
+        dir.path(),
+        &["run", "--resume", "j.sqlite", "--json", "--no-dashboard"],
+    );
+    let line = run
+        .wait_line("following", Duration::from_secs(120))
+        .expect("the resumed source follows the file");
+    assert!(line.contains("45 breath(s) already in it"), "{line}");
+    feed(&mut run, &parvo[45..], PARVO_BAD, |l| {
+        append(&file, l);
+        true
+    });
+    let (ok, stdout, stderr) = run.finish();
+    assert!(ok, "stderr: {stderr}");
+    assert!(stdout.contains("best_setting"), "{stdout}");
+    let j = Journal::open_read_only(dir.path().join("j.sqlite")).expect("a journal");
+    let journaled: Vec<f64> = j
+        .breaths::<serde_json::Value>()
+        .expect("breaths")
+        .into_iter()
+        .map(|b| b.session_time_s)
+        .collect();
+    // Every breath read before the kill is kept; those written while hilbo
+    // was down are passed over; the session goes on with the new ones.
+    let before = journaled.iter().filter(|&&t| t <= times[39]).count();
+    assert!(before >= 38, "{before} breaths kept from before the kill");
+    assert!(
+        journaled.iter().all(|t| !times[40..45].contains(t)),
+        "no breath written while hilbo was down: {journaled:?}"
+    );
+    assert!(journaled.iter().any(|&t| t >= times[45]));
+    assert!(journaled.windows(2).all(|w| w[1] > w[0]), "{journaled:?}");
+}

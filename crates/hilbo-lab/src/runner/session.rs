@@ -481,7 +481,7 @@ async fn open(breaths: &mut Breaths, hooks: &mut dyn SessionHooks) -> Result<(),
         )),
         ExternalSource::Live(l) => hooks.notice(&match l.followed_at_open() {
             Some(file) => format!(
-                "following {} ({} breath(s) already in it were measured before the session and are not used)",
+                "following {} ({} breath(s) already in it were written before hilbo opened it, with no setting of this run on the device, and are not used)",
                 file.display(),
                 l.backlog()
             ),
