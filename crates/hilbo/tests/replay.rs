@@ -190,3 +190,23 @@ fn a_journal_from_an_earlier_release_replays_exactly() {
     assert_eq!(r["mismatches"], 0);
     assert!(r["decisions_journaled"].as_u64().unwrap() > 100);
 }
+
+/// A journal written by the main of the day the session loop and the
+/// journal replay became one (`tests/fixtures/README.md`, with proposals
+/// computed beside the loop) replays to the same decisions and exports.
+#[test]
+fn a_journal_from_the_one_session_loop_replays_exactly_and_exports() {
+    let dir = tempfile::tempdir().unwrap();
+    let j = dir.path().join("main.sqlite");
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/journal-5d3b933.sqlite"),
+        &j,
+    )
+    .unwrap();
+    let r = json(&hilbo(&["replay", s(&j), "--json"]));
+    assert_eq!(r["reproduced"], true, "{}", r["first_mismatch"]);
+    assert_eq!(r["mismatches"], 0);
+    assert!(r["decisions_journaled"].as_u64().unwrap() > 100);
+    let e = json(&hilbo(&["export", s(&j), "--json"]));
+    assert_eq!(e["evaluations"].as_array().map(Vec::len), Some(16), "{e}");
+}
