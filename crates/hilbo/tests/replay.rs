@@ -178,10 +178,18 @@ fn adaptive_thresholds_replay_exactly() {
 /// reproduced, though today's sessions count breaths differently.
 #[test]
 fn a_journal_from_an_earlier_release_replays_exactly() {
+    replays_exactly("journal-schema1.sqlite");
+}
+
+/// Replay a copy of the fixture `name`: every journaled decision is
+/// reproduced. Returns the copy's directory and path.
+fn replays_exactly(name: &str) -> (tempfile::TempDir, std::path::PathBuf) {
     let dir = tempfile::tempdir().unwrap();
-    let j = dir.path().join("old.sqlite");
+    let j = dir.path().join(name);
     std::fs::copy(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/journal-schema1.sqlite"),
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures")
+            .join(name),
         &j,
     )
     .unwrap();
@@ -189,6 +197,7 @@ fn a_journal_from_an_earlier_release_replays_exactly() {
     assert_eq!(r["reproduced"], true, "{}", r["first_mismatch"]);
     assert_eq!(r["mismatches"], 0);
     assert!(r["decisions_journaled"].as_u64().unwrap() > 100);
+    (dir, j)
 }
 
 /// A journal written by the main of the day the session loop and the
@@ -196,17 +205,7 @@ fn a_journal_from_an_earlier_release_replays_exactly() {
 /// computed beside the loop) replays to the same decisions and exports.
 #[test]
 fn a_journal_from_the_one_session_loop_replays_exactly_and_exports() {
-    let dir = tempfile::tempdir().unwrap();
-    let j = dir.path().join("main.sqlite");
-    std::fs::copy(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/journal-5d3b933.sqlite"),
-        &j,
-    )
-    .unwrap();
-    let r = json(&hilbo(&["replay", s(&j), "--json"]));
-    assert_eq!(r["reproduced"], true, "{}", r["first_mismatch"]);
-    assert_eq!(r["mismatches"], 0);
-    assert!(r["decisions_journaled"].as_u64().unwrap() > 100);
+    let (_dir, j) = replays_exactly("journal-5d3b933.sqlite");
     let e = json(&hilbo(&["export", s(&j), "--json"]));
     assert_eq!(e["evaluations"].as_array().map(Vec::len), Some(16), "{e}");
 }

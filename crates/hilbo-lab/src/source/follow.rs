@@ -96,6 +96,10 @@ pub(crate) struct Follower {
     max_line_bytes: usize,
     /// The file was missing at the last poll (reported once).
     missing: bool,
+    /// A save of the same content has been reported (later ones are not:
+    /// a writer that saves the whole file at every row would report one
+    /// per row).
+    resave_reported: bool,
 }
 
 impl Follower {
@@ -114,6 +118,7 @@ impl Follower {
             lines: 0,
             max_line_bytes: max_line_bytes.max(1),
             missing: false,
+            resave_reported: false,
         };
         if from_end {
             match std::fs::metadata(path) {
@@ -294,11 +299,14 @@ impl Follower {
         }
         if let Some(what) = what {
             if self.same_prefix(&mut file, len)? {
-                out.push(FollowItem::Changed(format!(
-                    "{} {what}; its first {} bytes are the ones already read, so reading goes on after them",
-                    self.path.display(),
-                    self.pos
-                )));
+                if !self.resave_reported {
+                    self.resave_reported = true;
+                    out.push(FollowItem::Changed(format!(
+                        "{} {what}; its first {} bytes are the ones already read, so reading goes on after them (later saves of the same content are not reported)",
+                        self.path.display(),
+                        self.pos
+                    )));
+                }
                 self.id = id;
             } else {
                 out.push(FollowItem::Changed(format!(
@@ -419,6 +427,16 @@ mod tests {
             "{out:?}"
         );
         assert!(!out.contains(&FollowItem::Restarted));
+        // The next save of the same content is followed without a report.
+        std::fs::write(&tmp, "one\ntwo\nthree\nfour\n").unwrap();
+        std::fs::rename(&tmp, &p).unwrap();
+        assert_eq!(
+            poll(&mut f),
+            [FollowItem::Line {
+                number: 4,
+                text: "four".into()
+            }]
+        );
     }
 
     #[test]

@@ -10,9 +10,10 @@
 //! - **`cosmed-live:DIR`**: COSMED Omnia's real-time output folder. The
 //!   newest text file in `DIR` (by modification time; `.txt`, `.csv`,
 //!   `.tsv`, `.dat`, `.xls` text; hidden and `~$` lock files ignored) is
-//!   followed, decoded by [`crate::breaths::rows::OmniaRows`]. When a newer
+//!   followed, decoded by [`crate::breaths::rows::OmniaRows`]. When a new
 //!   file appears (Omnia starts a new test), hilbo follows it from its
-//!   start and says so in the journal.
+//!   start and says so in the journal; a file that was already there when
+//!   the source opened is never switched to, even if it is saved again.
 //! - **`parvo-live:FILE`**: the CSV that Parvo Medics TrueOne writes as the
 //!   test runs, decoded by [`crate::breaths::rows::ParvoRows`]. The rows after
 //!   the breath table (the `Events` section Parvo writes at the end) are not
@@ -207,6 +208,9 @@ pub struct LiveSource {
     failing: bool,
     /// Whether the followed file existed when the source opened.
     existed: bool,
+    /// The Omnia folder's files seen so far: only a file not among them
+    /// is a new test (an old file saved again is not).
+    known: std::collections::HashSet<PathBuf>,
 }
 
 /// Whether a folder entry may be Omnia's real-time output.
@@ -224,9 +228,9 @@ fn is_candidate(path: &Path) -> bool {
     matches!(ext.as_deref(), Some("txt" | "csv" | "tsv" | "dat" | "xls"))
 }
 
-/// The newest candidate file of `dir` (modification time, then name).
-fn newest(dir: &Path) -> std::io::Result<Option<(PathBuf, SystemTime)>> {
-    let mut best: Option<(PathBuf, SystemTime)> = None;
+/// The candidate files of `dir` with their modification times.
+fn candidates(dir: &Path) -> std::io::Result<Vec<(PathBuf, SystemTime)>> {
+    let mut out = Vec::new();
     for entry in std::fs::read_dir(dir)? {
         let Ok(entry) = entry else { continue };
         let path = entry.path();
@@ -240,15 +244,17 @@ fn newest(dir: &Path) -> std::io::Result<Option<(PathBuf, SystemTime)>> {
         let Ok(modified) = meta.modified() else {
             continue;
         };
-        let newer = match &best {
-            None => true,
-            Some((p, m)) => (modified, &path) > (*m, p),
-        };
-        if newer {
-            best = Some((path, modified));
-        }
+        out.push((path, modified));
     }
-    Ok(best)
+    Ok(out)
+}
+
+/// The newest of `files` (modification time, then name).
+fn newest(files: impl IntoIterator<Item = (PathBuf, SystemTime)>) -> Option<PathBuf> {
+    files
+        .into_iter()
+        .max_by(|a, b| (a.1, &a.0).cmp(&(b.1, &b.0)))
+        .map(|(p, _)| p)
 }
 
 impl LiveSource {
@@ -271,13 +277,18 @@ impl LiveSource {
             backlog: 0,
             failing: false,
             existed: false,
+            known: std::collections::HashSet::new(),
         };
         let open = |source| SourceError::Open {
             path: config.path.clone(),
             source,
         };
         let existing = match config.format {
-            LiveFormat::CosmedDir => newest(&config.path).map_err(open)?.map(|(p, _)| p),
+            LiveFormat::CosmedDir => {
+                let files = candidates(&config.path).map_err(open)?;
+                source.known = files.iter().map(|f| f.0.clone()).collect();
+                newest(files)
+            }
             LiveFormat::ParvoFile => Some(config.path.clone()),
         };
         if let Some(path) = existing {
@@ -353,32 +364,41 @@ impl LiveSource {
         self.pending.push_back(SourceItem::Changed { message });
     }
 
-    /// Look for a newer Omnia file; read what the followed file gained.
+    /// Follow `path`, a file that appeared in the Omnia folder after the
+    /// source opened, from its start.
+    fn follow_new(&mut self, path: PathBuf) {
+        if let Some(old) = self.current_file() {
+            let message = format!(
+                "a new file {} appeared in {} (a new test?): following it from its start instead of {}",
+                path.display(),
+                self.config.path.display(),
+                old.display()
+            );
+            self.changed(message);
+        }
+        match Follower::new(&path, false, self.config.max_line_bytes) {
+            Ok(f) => {
+                self.follower = Some(f);
+                self.decoder = Decoder::new(self.config.format);
+            }
+            Err(e) => self.read_failed(&path, &e),
+        }
+    }
+
+    /// Look for a new Omnia file; read what the followed file gained.
     fn poll(&mut self) {
         if self.config.format == LiveFormat::CosmedDir {
-            match newest(&self.config.path) {
-                Ok(Some((path, _))) if Some(path.as_path()) != self.current_file() => {
-                    let message = match self.current_file() {
-                        Some(old) => format!(
-                            "a newer file {} appeared in {} (a new test?): following it from its start instead of {}",
-                            path.display(),
-                            self.config.path.display(),
-                            old.display()
-                        ),
-                        None => format!("following {} from its start", path.display()),
-                    };
-                    if self.follower.is_some() {
-                        self.changed(message);
-                    }
-                    match Follower::new(&path, false, self.config.max_line_bytes) {
-                        Ok(f) => {
-                            self.follower = Some(f);
-                            self.decoder = Decoder::new(self.config.format);
-                        }
-                        Err(e) => self.read_failed(&path, &e),
+            match candidates(&self.config.path) {
+                Ok(files) => {
+                    let fresh: Vec<_> = files
+                        .into_iter()
+                        .filter(|f| !self.known.contains(&f.0))
+                        .collect();
+                    self.known.extend(fresh.iter().map(|f| f.0.clone()));
+                    if let Some(path) = newest(fresh) {
+                        self.follow_new(path);
                     }
                 }
-                Ok(_) => {}
                 Err(e) => {
                     let dir = self.config.path.clone();
                     self.read_failed(&dir, &e);
@@ -518,7 +538,7 @@ mod tests {
     }
 
     #[tokio::test]
-    async fn a_newer_omnia_file_is_followed_from_its_start() {
+    async fn a_new_omnia_file_is_followed_from_its_start_and_an_old_one_never() {
         let dir = tempfile::tempdir().unwrap();
         let first = dir.path().join("a.txt");
         std::fs::write(&first, "t\tVO2\tVCO2\n0:00:01\t1000\t850\n").unwrap();
@@ -541,7 +561,27 @@ mod tests {
         };
         assert_eq!(line_number, 3);
         assert!(reason.to_string().contains("VCO2"), "{reason}");
-        // A new test: a newer file, read from its first row.
+        // An old file saved again is not a new test: nothing is read from it.
+        let old = dir.path().join("0.txt");
+        std::thread::sleep(Duration::from_millis(20));
+        std::fs::write(&old, "t\tVO2\tVCO2\n0:00:09\t900\t800\n").unwrap();
+        // (0.txt is new to the source, so make it known first.)
+        s.poll();
+        let SourceItem::Changed { message } = next(&mut s).await else {
+            panic!()
+        };
+        assert!(message.contains("0.txt"), "{message}");
+        assert!(matches!(next(&mut s).await, SourceItem::Breath { time_s, .. } if time_s == 9.0));
+        std::thread::sleep(Duration::from_millis(20));
+        std::fs::write(
+            &first,
+            "t\tVO2\tVCO2\n0:00:01\t1000\t850\n0:00:02\t1000\t850\n",
+        )
+        .unwrap();
+        s.poll();
+        assert!(s.pending.is_empty(), "{:?}", s.pending);
+        assert_eq!(s.current_file(), Some(old.as_path()));
+        // A new test: a new file, read from its first row.
         std::thread::sleep(Duration::from_millis(20));
         let second = dir.path().join("b.txt");
         std::fs::write(&second, "t;VO2;VCO2\n0:00:02;1,2;1,0\n").unwrap();
@@ -560,6 +600,6 @@ mod tests {
         };
         assert_eq!((line_number, time_s, vo2_ml_min), (2, 2.0, 1200.0));
         assert_eq!(s.current_file(), Some(second.as_path()));
-        assert_eq!(s.activity().breaths, 1);
+        assert_eq!(s.activity().breaths, 2);
     }
 }
