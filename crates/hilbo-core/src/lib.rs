@@ -22,7 +22,6 @@
 #![warn(missing_docs)]
 
 pub mod acquisition;
-pub mod anytime;
 pub mod design;
 pub mod estimate;
 pub mod fit;
