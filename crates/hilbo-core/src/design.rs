@@ -76,7 +76,8 @@ fn sub_seed(seed: u32, block: usize, group: usize) -> u32 {
 
 /// Write `n` Sobol points of dimension `dim` row-major into `out`
 /// (`out.len() == n * dim`).
-fn sobol_into(n: usize, dim: usize, seed: u32, out: &mut [f64]) {
+fn sobol_into(n: usize, dim: usize, seed: u64, out: &mut [f64]) {
+    let seed = fold_seed(seed);
     for i in 0..n {
         let block = i / BLOCK;
         let index = (i % BLOCK) as u32;
@@ -94,6 +95,14 @@ fn sobol_into(n: usize, dim: usize, seed: u32, out: &mut [f64]) {
     }
 }
 
+/// The 32-bit scrambling seed of the Sobol sequence from a 64-bit seed: the
+/// low half xor the high half. A seed below `2^32` is its own fold, and
+/// `fold_seed(a ^ b) = fold_seed(a) ^ fold_seed(b)`, so mixing a tag into a
+/// seed before or after folding gives the same design.
+pub fn fold_seed(seed: u64) -> u32 {
+    (seed as u32) ^ ((seed >> 32) as u32)
+}
+
 /// `n` points of a seeded Owen-scrambled Sobol sequence in `[0, 1)^dim`, one
 /// `Vec` per point.
 ///
@@ -106,7 +115,7 @@ fn sobol_into(n: usize, dim: usize, seed: u32, out: &mut [f64]) {
 /// assert_eq!(pts.len(), 8);
 /// assert!(pts.iter().flatten().all(|&v| (0.0..1.0).contains(&v)));
 /// ```
-pub fn sobol(n: usize, dim: usize, seed: u32) -> Vec<Vec<f64>> {
+pub fn sobol(n: usize, dim: usize, seed: u64) -> Vec<Vec<f64>> {
     let flat = sobol_flat(n, dim, seed);
     if dim == 0 {
         return vec![Vec::new(); n];
@@ -116,7 +125,7 @@ pub fn sobol(n: usize, dim: usize, seed: u32) -> Vec<Vec<f64>> {
 
 /// As [`sobol`], but row-major in one `Vec` of length `n * dim`: point `i` is
 /// `out[i * dim..(i + 1) * dim]`.
-pub fn sobol_flat(n: usize, dim: usize, seed: u32) -> Vec<f64> {
+pub fn sobol_flat(n: usize, dim: usize, seed: u64) -> Vec<f64> {
     let mut out = vec![0.0; n * dim];
     sobol_into(n, dim, seed, &mut out);
     out
@@ -169,6 +178,16 @@ mod tests {
     }
 
     #[test]
+    fn fold_seed_keeps_small_seeds_and_distinguishes_high_halves() {
+        assert_eq!(fold_seed(12_345), 12_345);
+        assert_ne!(fold_seed(1 << 32), fold_seed(0));
+        let (a, b) = (0x0123_4567_89ab_cdef_u64, 0xfedc_ba98_7654_3210_u64);
+        assert_eq!(fold_seed(a ^ b), fold_seed(a) ^ fold_seed(b));
+        // Seeds that differ only in the high half give different designs.
+        assert_ne!(sobol(4, 3, 7), sobol(4, 3, 7 | (1 << 40)));
+    }
+
+    #[test]
     fn sobol_deterministic_and_seed_dependent() {
         assert_eq!(sobol(64, 5, 11), sobol(64, 5, 11));
         let a = sobol(64, 5, 11);
@@ -186,7 +205,7 @@ mod tests {
 
     #[test]
     fn sobol_margins_stratified_for_powers_of_two() {
-        for &(n, seed) in &[(16usize, 0u32), (256, 1), (1024, 99)] {
+        for &(n, seed) in &[(16usize, 0u64), (256, 1), (1024, 99)] {
             let dim = 10;
             let pts = sobol(n, dim, seed);
             for j in 0..dim {

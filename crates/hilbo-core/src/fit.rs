@@ -229,7 +229,7 @@ pub struct FitParams {
     /// Sobol points scored by value to choose the starts (default 16).
     pub raw_samples: usize,
     /// Seed of the scrambled Sobol sequence.
-    pub seed: u32,
+    pub seed: u64,
     /// Settings of each L-BFGS run.
     pub lbfgs: LbfgsbConfig,
     /// Cholesky jitter policy.
@@ -350,7 +350,7 @@ impl FitConfig {
     }
 
     /// The same configuration with another Sobol seed.
-    pub fn with_seed(mut self, seed: u32) -> Self {
+    pub fn with_seed(mut self, seed: u64) -> Self {
         self.params.seed = seed;
         self
     }

@@ -132,7 +132,7 @@ pub struct OptimizerParams {
     /// Local searches from the best candidates, `1..=candidates` (default 10).
     pub restarts: usize,
     /// Seed of the quasi-random sequences (fit starts, candidates).
-    pub seed: u32,
+    pub seed: u64,
     /// Prior on the lengthscales (default `gamma`, `Gamma(3, 6)`;
     /// `dimension_scaled` is BoTorch's current default).
     pub lengthscale_prior: LengthscalePrior,
@@ -964,7 +964,7 @@ impl Optimizer {
             let n = self.observations.len() as u64;
             let mixed = (n.wrapping_add(1)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
             self.acquisition
-                .set_seed(self.config.params.seed ^ (mixed >> 32) as u32);
+                .set_seed(self.config.params.seed ^ (mixed >> 32));
         }
         let kind = self.config.params.acquisition;
         let function = AcquisitionFunction::new(kind, best.mean)?;

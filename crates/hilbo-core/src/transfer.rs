@@ -121,7 +121,7 @@ pub struct PriorSettings {
     /// Prior sd `tau` of the weight, in `(0, 10]` (default 0.5).
     pub weight_sd: f64,
     /// Seed of the pooled fit's starts.
-    pub seed: u32,
+    pub seed: u64,
 }
 
 impl Default for PriorSettings {

@@ -15,9 +15,10 @@
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 
+use hilbo_core::estimate::BreathStream;
 use hilbo_lab::config::{EstimatorSpec, ExperimentConfig, ExplorationSpec, StoppingSpec};
 use hilbo_lab::engine::{Action, Engine, Event, Phase, Proposer};
-use hilbo_lab::virtual_source::{VirtualBreaths, VirtualConfig};
+use hilbo_sim::breaths::{VirtualBreaths, VirtualConfig};
 
 fn breath_event(stream: &mut VirtualBreaths) -> Event {
     let b = stream.next_breath();
@@ -48,7 +49,7 @@ fn drive_until(
         let t = ev.time_s().unwrap_or(0.0);
         for a in engine.handle(&ev) {
             if let Action::SetDevice { command } = a {
-                stream.set_device(t, &command);
+                stream.set_setting(t, command.setting().as_deref());
             }
         }
         assert!(

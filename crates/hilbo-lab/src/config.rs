@@ -301,7 +301,7 @@ impl Default for RecommendationSpec {
 /// A `[model]` field out of range, named `model.<field>`.
 pub fn optimizer_params(config: &ExperimentConfig) -> Result<OptimizerParams, ConfigError> {
     let mut params = OptimizerParams {
-        seed: fold_seed(config.seed),
+        seed: config.seed,
         ..OptimizerParams::default()
     };
     config.model.apply(&mut params).map_err(|e| match e {
@@ -317,14 +317,6 @@ pub fn optimizer_params(config: &ExperimentConfig) -> Result<OptimizerParams, Co
         .check()
         .map_err(|e| bad("model", "", e.to_string()))?;
     Ok(params)
-}
-
-/// The optimiser's 32-bit seed from the session's 64-bit one. The low half
-/// alone, as sessions have always used (`seed as u32`), so every earlier
-/// session and study keeps its decisions; seeds that differ only in the high
-/// half are mixed in by xor, so they no longer share an optimiser seed.
-pub fn fold_seed(seed: u64) -> u32 {
-    (seed as u32) ^ ((seed >> 32) as u32)
 }
 
 /// The experiment, as written in TOML (every field optional).
@@ -540,7 +532,7 @@ impl ExperimentConfig {
                 if !(1..=64).contains(n) {
                     return Err(bad("exploration", n, "a count in 1..=64 or a list"));
                 }
-                feasible_design(&guard, *n, fold_seed(self.seed))
+                feasible_design(&guard, *n, self.seed)
                     .map_err(|e| bad("exploration", n, e.to_string()))?
             }
             ExplorationSpec::List(list) => {
@@ -805,7 +797,7 @@ fn check_prior(
 fn feasible_design(
     guard: &SafetyGuard,
     n: usize,
-    seed: u32,
+    seed: u64,
 ) -> Result<Vec<Vec<f64>>, hilbo_core::space::SpaceError> {
     let space = guard.search_space();
     let dim = space.dim();
@@ -886,8 +878,8 @@ impl CheckedExperiment {
     pub fn adaptive_window(&self) -> usize {
         self.raw.stopping.adaptive_window
     }
-    /// The session's seed: the exploration design, the optimiser (folded to
-    /// 32 bits by [`fold_seed`]), the MCMC chain, the validation order and
+    /// The session's seed: the exploration design, the optimiser, the MCMC
+    /// chain, the validation order and
     /// the virtual subject.
     pub fn seed(&self) -> u64 {
         self.raw.seed
@@ -1008,8 +1000,6 @@ mod tests {
                 ..OptimizerParams::default()
             }
         );
-        assert_eq!(fold_seed(12_345), 12_345);
-        assert_ne!(fold_seed(1 << 32), fold_seed(0));
         for (text, field) in [
             (
                 "[model]\nsignal_prior_sigma = 0.0\n",

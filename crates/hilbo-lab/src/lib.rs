@@ -20,4 +20,17 @@ pub mod prior;
 pub mod replay;
 pub mod runner;
 pub mod source;
-pub mod virtual_source;
+
+/// What the crate's tests share: a session on `hilbo_sim`'s virtual subject.
+#[cfg(test)]
+pub(crate) mod testing {
+    use crate::runner::{RunOptions, SubjectFactory};
+
+    /// [`RunOptions::default`] with `hilbo_sim`'s virtual subject.
+    pub(crate) fn options() -> RunOptions {
+        RunOptions {
+            subject: Some(SubjectFactory::new(hilbo_sim::breaths::default_stream)),
+            ..RunOptions::default()
+        }
+    }
+}

@@ -90,7 +90,7 @@ impl PriorSpec {
     /// # Errors
     /// [`ConfigError::Field`] naming `prior.weight_mean` or
     /// `prior.weight_sd` and its range.
-    pub fn settings(&self, seed: u32) -> Result<PriorSettings, ConfigError> {
+    pub fn settings(&self, seed: u64) -> Result<PriorSettings, ConfigError> {
         let s = PriorSettings {
             weight_mean: self.weight_mean,
             weight_sd: self.weight_sd,
@@ -133,7 +133,7 @@ impl PriorSpec {
         let mut plain = config.clone();
         plain.prior = None;
         let space = plain.check()?.search_space().clone();
-        let settings = self.settings(crate::config::fold_seed(config.seed))?;
+        let settings = self.settings(config.seed)?;
         let mut subjects = Vec::new();
         for f in &self.from {
             let path = base.join(f);

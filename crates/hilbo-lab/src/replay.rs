@@ -610,7 +610,7 @@ mod tests {
         let path = dir.join("p.sqlite");
         let options = RunOptions {
             journal: Some(path.clone()),
-            ..RunOptions::default()
+            ..crate::testing::options()
         };
         let mut op = Operator {
             events: 0,

@@ -5,7 +5,7 @@
 use hilbo_lab::config::{ExperimentConfig, ExplorationSpec};
 use hilbo_lab::export::SessionExport;
 use hilbo_lab::journal::Journal;
-use hilbo_lab::runner::{NoHooks, RunOptions, run_virtual};
+use hilbo_lab::runner::{NoHooks, RunOptions, SubjectFactory, run_virtual};
 
 #[test]
 fn evaluations_are_written_flat_and_read_back_unchanged() {
@@ -22,6 +22,7 @@ fn evaluations_are_written_flat_and_read_back_unchanged() {
     };
     let options = RunOptions {
         journal: Some(path.clone()),
+        subject: Some(SubjectFactory::new(hilbo_sim::breaths::default_stream)),
         ..RunOptions::default()
     };
     run_virtual(config, &options, None, &mut NoHooks).unwrap();

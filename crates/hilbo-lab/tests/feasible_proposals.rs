@@ -151,7 +151,7 @@ proptest! {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut opt = Optimizer::new(
             checked.search_space().clone(),
-            OptimizerParams { seed: seed as u32, candidates: 256, restarts: 3, ..OptimizerParams::default() }
+            OptimizerParams { seed, candidates: 256, restarts: 3, ..OptimizerParams::default() }
                 .check()
                 .unwrap(),
         );

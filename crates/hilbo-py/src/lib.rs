@@ -4,7 +4,7 @@
 //! crates: the ask/tell optimiser (`hilbo_core::optimizer`), the metabolic
 //! estimators (`hilbo_core::estimate`), the stopping rules
 //! (`hilbo_core::stopping`), the session journal (`hilbo_lab::export`) and
-//! the virtual subject of `hilbo run` (`hilbo_lab::virtual_source`).
+//! the virtual subject of `hilbo run` (`hilbo_sim::breaths`).
 //! Every number is computed by the Rust code; this crate converts arguments
 //! (NumPy arrays in and out, keyword arguments overlaid on the Rust configs'
 //! defaults), maps errors to Python exceptions with the Rust messages

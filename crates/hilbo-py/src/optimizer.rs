@@ -238,7 +238,7 @@ impl PySpace {
         &self,
         py: Python<'py>,
         n: usize,
-        seed: u32,
+        seed: u64,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let dim = self.inner.dim();
         let mut flat = Vec::with_capacity(n * dim);
@@ -331,9 +331,9 @@ pub struct PyOptimizer {
 
 /// `mcmc` as given: `False`/`None` (MAP proposals), `True` (the default
 /// chain) or a dict of chain settings.
-fn mcmc_arg(obj: Option<&Bound<'_, PyAny>>, seed: u32) -> PyResult<Option<McmcConfig>> {
+fn mcmc_arg(obj: Option<&Bound<'_, PyAny>>, seed: u64) -> PyResult<Option<McmcConfig>> {
     let base = McmcParams {
-        seed: u64::from(seed),
+        seed,
         ..McmcParams::default()
     };
     let Some(obj) = obj else { return Ok(None) };
@@ -388,7 +388,7 @@ impl PyOptimizer {
     #[pyo3(signature = (space, *, seed = 0, kernel = "matern52", mcmc = None, **options))]
     fn new(
         space: &PySpace,
-        seed: u32,
+        seed: u64,
         kernel: &str,
         mcmc: Option<&Bound<'_, PyAny>>,
         options: Option<&Bound<'_, PyDict>>,

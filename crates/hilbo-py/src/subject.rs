@@ -1,8 +1,9 @@
 //! `hilbo.VirtualSubject`: the virtual person of `hilbo run` (the default
 //! source), as a cart a Python loop can be tried on before a real one.
 
-use hilbo_lab::device::{DeviceCommand, ProfileParams, default_space};
-use hilbo_lab::virtual_source::{VirtualBreaths, VirtualConfig};
+use hilbo_core::estimate::BreathStream;
+use hilbo_lab::device::default_space;
+use hilbo_sim::breaths::{VirtualBreaths, VirtualConfig};
 use pyo3::prelude::*;
 
 use crate::convert::{value_error, vector};
@@ -71,15 +72,15 @@ impl PyVirtualSubject {
     /// or zero assistance with ``None``, from now on.
     #[pyo3(signature = (x))]
     fn set(&mut self, x: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
-        let command = match x {
-            None => DeviceCommand::ZeroAssistance,
+        let setting = match x {
+            None => None,
             Some(x) => {
                 let x = vector(x, "x")?;
                 self.space.inner.check(&x).map_err(value_error)?;
-                DeviceCommand::Assist(ProfileParams::from_slice(&x).map_err(value_error)?)
+                Some(x)
             }
         };
-        self.stream.set_device(self.now_s, &command);
+        self.stream.set_setting(self.now_s, setting.as_deref());
         self.set_at_s = self.now_s;
         Ok(())
     }

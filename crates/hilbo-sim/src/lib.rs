@@ -5,6 +5,7 @@
 //! the estimator stopping loop (thesis 3.5, Appendix D).
 #![warn(missing_docs)]
 
+pub mod breaths;
 pub mod functions;
 pub mod population;
 pub mod report;

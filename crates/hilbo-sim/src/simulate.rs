@@ -680,7 +680,10 @@ pub fn trial_inputs(config: &SimulationConfig, seed: u64) -> Result<TrialInputs,
     let p = &config.params;
     let f = p.function;
     let space = f.space();
-    let design = sobol(p.exploration, f.dim(), (seed & 0xFFFF_FFFF) as u32)
+    // The design's seed is the trial seed's low half, as every published
+    // simulation has used (trial seeds are splitmix hashes, so trials do not
+    // share it); the noise streams use the whole seed.
+    let design = sobol(p.exploration, f.dim(), seed & 0xFFFF_FFFF)
         .iter()
         .map(|u| space.from_unit(u).map_err(OptimizerError::from))
         .collect::<Result<Vec<_>, _>>()?;
@@ -720,7 +723,7 @@ pub fn run_trial(
     let explore = config.exploration_measurements();
 
     let mut optimizer_params = config.optimizer.clone();
-    optimizer_params.seed = (seed >> 32) as u32 ^ seed as u32;
+    optimizer_params.seed = seed;
     let mut opt = Optimizer::new(space.clone(), optimizer_params.check()?);
 
     // Exploration: the same points and observations for every configuration

@@ -578,7 +578,9 @@ pub fn maximise_benefit(
             Err(_) => f64::NEG_INFINITY,
         }
     };
-    let mut starts: Vec<(f64, Vec<f64>)> = sobol(DENSE_POINTS, DIM, seed as u32)
+    // The starts' design uses the seed's low half, as every population
+    // has been built with (it only places the starts of the search).
+    let mut starts: Vec<(f64, Vec<f64>)> = sobol(DENSE_POINTS, DIM, seed & 0xFFFF_FFFF)
         .into_iter()
         .map(|u| (value(&u), u))
         .collect();
@@ -633,4 +635,4 @@ impl Landscape for VirtualSubject {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

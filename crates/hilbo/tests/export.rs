@@ -159,12 +159,13 @@ fn csv_files_have_one_row_per_record() {
 fn an_unfinished_journal_exports_a_partial_summary() {
     use hilbo_lab::config::ExperimentConfig;
     use hilbo_lab::engine::{Action, Engine, Event};
-    use hilbo_lab::runner::{RunOptions, run_virtual};
+    use hilbo_lab::runner::{RunOptions, SubjectFactory, run_virtual};
     let dir = tempfile::tempdir().unwrap();
     let j = dir.path().join("crashed.sqlite");
     let config = ExperimentConfig::from_toml(SMALL).unwrap();
     let options = RunOptions {
         journal: Some(j.clone()),
+        subject: Some(SubjectFactory::new(hilbo_sim::breaths::default_stream)),
         ..RunOptions::default()
     };
     // The process "dies" in the middle of the optimisation phase.

@@ -28,7 +28,7 @@ use crate::optim::{LbfgsbConfig, OptimError, minimize_box};
 pub struct AcquisitionOptimizerConfig {
     candidates: usize,
     restarts: usize,
-    seed: u32,
+    seed: u64,
     lbfgs: LbfgsbConfig,
 }
 
@@ -64,7 +64,7 @@ impl AcquisitionOptimizerConfig {
     pub fn new(
         candidates: usize,
         restarts: usize,
-        seed: u32,
+        seed: u64,
         lbfgs: LbfgsbConfig,
     ) -> Result<Self, AcquisitionError> {
         if candidates < 1 {
@@ -91,7 +91,7 @@ impl AcquisitionOptimizerConfig {
     }
 
     /// The same settings with another Sobol seed.
-    pub fn with_seed(mut self, seed: u32) -> Self {
+    pub fn with_seed(mut self, seed: u64) -> Self {
         self.seed = seed;
         self
     }
@@ -107,7 +107,7 @@ impl AcquisitionOptimizerConfig {
     }
 
     /// Sobol seed.
-    pub fn seed(&self) -> u32 {
+    pub fn seed(&self) -> u64 {
         self.seed
     }
 
@@ -164,7 +164,7 @@ impl AcquisitionOptimizer {
     }
 
     /// Change the Sobol seed (the cached design is rebuilt on next use).
-    pub fn set_seed(&mut self, seed: u32) {
+    pub fn set_seed(&mut self, seed: u64) {
         if seed != self.config.seed {
             self.config.seed = seed;
             self.cache_dim = 0;

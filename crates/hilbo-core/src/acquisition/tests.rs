@@ -806,7 +806,7 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(24))]
     #[test]
     fn optimiser_result_is_finite_inside_cube_and_beats_candidates(
-        seed in 0u32..1000,
+        seed in 0u64..1000,
         incumbent in -0.05f64..0.1,
         w in 0.0f64..9.0,
         kind_index in 0usize..4,

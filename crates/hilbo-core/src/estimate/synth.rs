@@ -11,12 +11,34 @@
 //!
 //! Every draw comes from the caller's RNG: the same seed gives the same
 //! breaths.
+//!
+//! [`BreathStream`] is the other kind of synthetic breaths: an unbounded
+//! stream from a simulated person whose cost follows the device's setting,
+//! the breath source of a live session on a virtual subject. The core only
+//! defines it; the virtual subject that implements it lives in `hilbo-sim`
+//! and the front end hands it to the session runner.
 
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use super::model::two_time_constant;
 use super::{Breath, EnergyEquation, EstimatorError};
+
+/// A seeded, unbounded stream of breaths from a simulated person walking
+/// with the device: what a metabolic cart would report. The session runner
+/// tells it every setting the device accepted, at its session time, and
+/// draws its breaths in session time; replaying the same settings at the
+/// same times must give the same breaths, bit for bit (a resumed session
+/// meets the same person).
+pub trait BreathStream: Send {
+    /// The device holds `setting` (`None`: zero assistance) from session
+    /// time `time_s` on.
+    fn set_setting(&mut self, time_s: f64, setting: Option<&[f64]>);
+    /// Session time of the next breath (s).
+    fn peek_time(&self) -> f64;
+    /// Produce the next breath (its time in session seconds).
+    fn next_breath(&mut self) -> Breath;
+}
 
 /// What to generate (unchecked; [`synthetic_breaths`] checks it).
 #[derive(Debug, Clone, PartialEq)]

@@ -3,7 +3,8 @@ use std::io::{Read, Write};
 use super::*;
 use crate::config::{ExperimentConfig, ExplorationSpec};
 use crate::engine::Phase;
-use crate::virtual_source::{VirtualBreaths, VirtualConfig};
+use hilbo_core::estimate::BreathStream;
+use hilbo_sim::breaths::{VirtualBreaths, VirtualConfig};
 
 fn small() -> ExperimentConfig {
     ExperimentConfig {
@@ -64,7 +65,7 @@ fn drive(
         let actions = engine.handle(&ev);
         for a in &actions {
             if let Action::SetDevice { command } = a {
-                stream.set_device(now, command);
+                stream.set_setting(now, command.setting().as_deref());
             }
         }
         model.observe(&engine, &ev, &actions, true);

@@ -61,6 +61,15 @@ impl DeviceCommand {
     pub fn assist(values: [f64; 6]) -> Self {
         DeviceCommand::Assist(ProfileParams::from_array(values))
     }
+
+    /// The setting the device holds under this command, in Table 4.1
+    /// order (`None`: zero assistance).
+    pub fn setting(&self) -> Option<Vec<f64>> {
+        match self {
+            DeviceCommand::Assist(p) => Some(p.to_array().to_vec()),
+            DeviceCommand::ZeroAssistance => None,
+        }
+    }
 }
 
 /// Confirmation that a command left through the link.

@@ -11,7 +11,8 @@ use hilbo_core::stopping::StopReason;
 use super::*;
 use crate::config::Condition;
 use crate::config::{ExperimentConfig, ExplorationSpec};
-use crate::virtual_source::{VirtualBreaths, VirtualConfig};
+use hilbo_core::estimate::BreathStream;
+use hilbo_sim::breaths::{VirtualBreaths, VirtualConfig};
 
 fn small() -> ExperimentConfig {
     ExperimentConfig {
@@ -103,7 +104,7 @@ fn drive_with(
         for a in &acts {
             if let Action::SetDevice { command } = a {
                 let t = events[i].time_s().unwrap_or(0.0);
-                stream.set_device(t, command);
+                stream.set_setting(t, command.setting().as_deref());
             }
             if let Action::RequestMapProposal { job, state } = a {
                 let outcome = MapOutcome::compute(state.clone());
@@ -180,7 +181,7 @@ fn while_a_map_proposal_is_awaited_breaths_are_not_attributed_and_a_late_one_ala
     while pending.is_none() {
         for a in &acts {
             if let Action::SetDevice { command } = a {
-                stream.set_device(t, command);
+                stream.set_setting(t, command.setting().as_deref());
             }
             if let Action::RequestMapProposal { job, state } = a {
                 pending = Some((*job, state.clone()));

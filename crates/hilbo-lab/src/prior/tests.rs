@@ -21,7 +21,7 @@ fn session(dir: &Path, name: &str, config: ExperimentConfig) -> (PathBuf, crate:
     let path = dir.join(name);
     let options = RunOptions {
         journal: Some(path.clone()),
-        ..RunOptions::default()
+        ..crate::testing::options()
     };
     let summary = run_virtual(config, &options, None, &mut NoHooks).unwrap();
     (path, summary)
@@ -71,13 +71,13 @@ fn journals_become_a_prior_that_a_resume_reproduces() {
     let path = dir.path().join("new.sqlite");
     let options = RunOptions {
         journal: Some(path.clone()),
-        ..RunOptions::default()
+        ..crate::testing::options()
     };
     let mut with = Told::default();
     let a = run_virtual(config.clone(), &options, None, &mut with).unwrap();
     assert!(with.1.is_some(), "the optimiser has a prior weight");
     let mut without = Told::default();
-    run_virtual(short(20), &RunOptions::default(), None, &mut without).unwrap();
+    run_virtual(short(20), &crate::testing::options(), None, &mut without).unwrap();
     assert_eq!(with.0[..4], without.0[..4], "same exploration");
     assert_ne!(with.0, without.0, "the prior changes the proposals");
 
@@ -93,7 +93,7 @@ fn journals_become_a_prior_that_a_resume_reproduces() {
     let resume = RunOptions {
         journal: Some(path.clone()),
         resume: true,
-        ..RunOptions::default()
+        ..crate::testing::options()
     };
     let mut again = Told::default();
     let b = run_virtual(short(99), &resume, None, &mut again).unwrap();

@@ -58,10 +58,14 @@
 mod proposals;
 mod session;
 
+use std::fmt;
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
+use hilbo_core::estimate::BreathStream;
 use hilbo_core::optimizer::{OptimizerState, Proposal};
+use hilbo_core::space::Space;
 
 use crate::clock::Speed;
 use crate::config::{ConfigError, ExperimentConfig};
@@ -73,7 +77,6 @@ use crate::journal::{
 };
 use crate::journal_replay::{ReplayObserver, replay_events};
 use crate::source::{SourceError, SourceSpec};
-use crate::virtual_source::{VirtualBreaths, VirtualConfig};
 
 use proposals::{Answer, ProposalService, Received};
 use session::{Breaths, Clock};
@@ -182,9 +185,43 @@ pub struct RunOptions {
     pub tick_s: f64,
     /// What the journal's metadata says about the run.
     pub meta: SessionMeta,
-    /// The virtual subject: this breath stream instead of the one
-    /// drawn from the config's seed (a population member).
-    pub subject: Option<VirtualBreaths>,
+    /// The virtual subject of [`SourceSpec::Virtual`] (the front end
+    /// provides it; `None` refuses a virtual session).
+    pub subject: Option<SubjectFactory>,
+}
+
+/// The constructor of a function that builds a virtual subject.
+type BuildSubject = dyn Fn(u64, &Space) -> Result<Box<dyn BreathStream>, String> + Send + Sync;
+
+/// Builds the virtual subject of a session from the experiment's seed and
+/// parameter space, which a resume reads from the journal. The front end
+/// provides it (`hilbo` gives `hilbo_sim`'s virtual subject, `hilbo study` a
+/// population member), so the live crate does not depend on the
+/// simulations.
+#[derive(Clone)]
+pub struct SubjectFactory(Arc<BuildSubject>);
+
+impl SubjectFactory {
+    /// A factory calling `build(seed, space)`.
+    pub fn new(
+        build: impl Fn(u64, &Space) -> Result<Box<dyn BreathStream>, String> + Send + Sync + 'static,
+    ) -> Self {
+        Self(Arc::new(build))
+    }
+
+    /// The subject of a session with this seed and space.
+    ///
+    /// # Errors
+    /// The factory's message when the subject cannot be built.
+    pub fn build(&self, seed: u64, space: &Space) -> Result<Box<dyn BreathStream>, String> {
+        (self.0)(seed, space)
+    }
+}
+
+impl fmt::Debug for SubjectFactory {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("SubjectFactory")
+    }
 }
 
 impl Default for RunOptions {
@@ -255,7 +292,7 @@ struct Loop<'p> {
 /// service and the virtual subject (whose cost follows the device).
 struct Effects<'p> {
     /// The virtual subject, whose cost follows the device commands.
-    stream: Option<VirtualBreaths>,
+    stream: Option<Box<dyn BreathStream>>,
     device: Box<dyn DeviceLink + Send>,
     journal: Option<Journal>,
     /// MAP and MCMC proposals, asked for by actions, answered as events.
@@ -269,7 +306,7 @@ struct Effects<'p> {
 impl<'p> Loop<'p> {
     fn new(
         engine: Engine,
-        stream: Option<VirtualBreaths>,
+        stream: Option<Box<dyn BreathStream>>,
         device: Box<dyn DeviceLink + Send>,
         journal: Option<Journal>,
         proposals: ProposalService<'p>,
@@ -421,7 +458,7 @@ impl<'p> Loop<'p> {
         match self.fx.device.send(&command) {
             Ok(_) => {
                 if let Some(s) = self.fx.stream.as_mut() {
-                    s.set_device(t, &command);
+                    s.set_setting(t, None);
                 }
                 self.fx.follow_ups.push(Event::DeviceAck { time_s: t });
                 self.fx.journal_command(t, seq, &command, true, None)
@@ -531,7 +568,7 @@ impl Effects<'_> {
                 Action::SetDevice { command } => {
                     if !live {
                         if let Some(s) = self.stream.as_mut() {
-                            s.set_device(t, command);
+                            s.set_setting(t, command.setting().as_deref());
                         }
                         continue;
                     }
@@ -558,7 +595,7 @@ impl Effects<'_> {
         match &result {
             Ok(_) => {
                 if let Some(s) = self.stream.as_mut() {
-                    s.set_device(t, command);
+                    s.set_setting(t, command.setting().as_deref());
                 }
             }
             Err(e) => self.follow_ups.push(Event::DeviceFault {
@@ -709,15 +746,14 @@ pub fn run_session(
     let is_virtual = matches!(source, SourceSpec::Virtual);
     let is_file = matches!(source, SourceSpec::File(_));
     let stream = if is_virtual {
-        Some(match &options.subject {
-            Some(stream) => stream.clone(),
-            None => {
-                let mut vc = VirtualConfig::new(checked.seed());
-                vc.tau_s = 42.0;
-                VirtualBreaths::new(vc, checked.space())
-                    .map_err(|e| RunError::Subject(e.to_string()))?
-            }
-        })
+        let factory = options.subject.as_ref().ok_or_else(|| {
+            RunError::Subject("no virtual subject was given to the session".into())
+        })?;
+        Some(
+            factory
+                .build(checked.seed(), checked.space())
+                .map_err(RunError::Subject)?,
+        )
     } else {
         None
     };

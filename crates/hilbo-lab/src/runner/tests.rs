@@ -80,7 +80,7 @@ impl SessionHooks for Trace {
 fn run(dir: &Path, name: &str) -> (Trace, Summary, usize) {
     let options = RunOptions {
         journal: Some(dir.join(name)),
-        ..RunOptions::default()
+        ..crate::testing::options()
     };
     let mut proposer = MapAsBackground(0);
     let mut trace = Trace::default();
@@ -133,7 +133,7 @@ fn a_recorded_session_replayed_from_its_file_on_the_same_loop_makes_the_same_dec
     let j = dir.path().join("v.sqlite");
     let options = RunOptions {
         journal: Some(j.clone()),
-        ..RunOptions::default()
+        ..crate::testing::options()
     };
     let mut cfg = config();
     cfg.mcmc = false;
@@ -161,7 +161,7 @@ fn a_recorded_session_replayed_from_its_file_on_the_same_loop_makes_the_same_dec
     let replay = |name: &str| {
         let options = RunOptions {
             journal: Some(dir.path().join(name)),
-            ..RunOptions::default()
+            ..crate::testing::options()
         };
         let mut trace = Trace::default();
         run_external(cfg.clone(), &options, &spec, None, &mut trace).unwrap();

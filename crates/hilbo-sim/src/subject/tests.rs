@@ -4,7 +4,7 @@ use super::*;
 use hilbo_core::space::Parameter;
 use proptest::prelude::*;
 
-fn space() -> Space {
+pub(crate) fn space() -> Space {
     Space::new(vec![
         Parameter::new("peak_force", 80.0, 300.0).unwrap(),
         Parameter::new("onset", 0.0, 12.0).unwrap(),

@@ -88,7 +88,7 @@ pub struct Args {
     pub likelihood: Likelihood,
     /// Seed of the MAP fit's quasi-random starts (without --hyperparameters).
     #[arg(long, default_value_t = 0)]
-    pub seed: u32,
+    pub seed: u64,
     /// Print one JSON document.
     #[arg(long)]
     pub json: bool,
@@ -114,7 +114,7 @@ pub enum HyperparameterSource {
         /// `(lower, width)` per parameter.
         scaling: Vec<(f64, f64)>,
         /// Seed of the fit's starts.
-        seed: u32,
+        seed: u64,
     },
 }
 
@@ -183,7 +183,7 @@ fn scaling(history: &History, space: Option<&Space>) -> Vec<(f64, f64)> {
 fn map_hyperparameters(
     history: &History,
     scaling: &[(f64, f64)],
-    seed: u32,
+    seed: u64,
 ) -> anyhow::Result<Hyperparameters> {
     let unit: Vec<Vec<f64>> = history
         .x
@@ -253,7 +253,7 @@ fn student_t_posterior(
     let defaults = StudentTParams::default();
     let config = StudentTParams {
         chain: McmcParams {
-            seed: u64::from(*seed),
+            seed: *seed,
             ..defaults.chain.clone()
         },
         ..defaults

@@ -13,7 +13,8 @@ use hilbo_lab::engine::{Action, Engine, Event};
 use hilbo_lab::journal::{Journal, SessionMeta};
 use hilbo_lab::mcmc_proposer::McmcProposer;
 use hilbo_lab::runner::{
-    BackgroundProposer, DEFAULT_JOURNAL, RunOptions, SessionHooks, run_external, run_virtual,
+    BackgroundProposer, DEFAULT_JOURNAL, RunOptions, SessionHooks, SubjectFactory, run_external,
+    run_virtual,
 };
 use hilbo_lab::source::{SourceOptions, SourceSpec};
 
@@ -314,6 +315,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             seed: Some(plan.config.seed),
             note: None,
         },
+        subject: Some(SubjectFactory::new(hilbo_sim::breaths::default_stream)),
         ..RunOptions::default()
     };
     if !args.json {

@@ -55,6 +55,7 @@ use anyhow::{Context, bail};
 use rayon::prelude::*;
 use serde::Serialize;
 
+use hilbo_core::estimate::BreathStream;
 use hilbo_core::estimate::{Estimator, FixedTauLeastSquares, LeastSquaresConfig};
 use hilbo_core::optimizer::Optimizer;
 use hilbo_core::space::Space;
@@ -64,8 +65,8 @@ use hilbo_lab::clock::Speed;
 use hilbo_lab::config::ExperimentConfig;
 use hilbo_lab::device::{DeviceCommand, ProfileParams};
 use hilbo_lab::mcmc_proposer::McmcProposer;
-use hilbo_lab::runner::{BackgroundProposer, RunOptions, run_virtual};
-use hilbo_lab::virtual_source::{VirtualBreaths, VirtualConfig};
+use hilbo_lab::runner::{BackgroundProposer, RunOptions, SubjectFactory, run_virtual};
+use hilbo_sim::breaths::{VirtualBreaths, VirtualConfig};
 use hilbo_sim::population::{Member, POPULATION_SIZE, Population, Subset};
 use hilbo_sim::study::{DEFAULT_RESAMPLES, Described, describe, paired};
 
@@ -327,6 +328,12 @@ fn stream_of(member: &Member) -> VirtualBreaths {
     VirtualBreaths::with_subject(vc, member.subject.clone())
 }
 
+/// The session's virtual subject: `member` (whatever the session's seed).
+fn subject_of(member: &Member) -> SubjectFactory {
+    let stream = stream_of(member);
+    SubjectFactory::new(move |_, _| Ok(Box::new(stream.clone()) as Box<dyn BreathStream>))
+}
+
 fn session_config(base: &ExperimentConfig, member: &Member, budget: f64) -> ExperimentConfig {
     let mut c = base.clone();
     c.seed = member.session_seed;
@@ -356,7 +363,7 @@ fn run_engine(
     let options = RunOptions {
         speed: Speed::Max,
         journal: None,
-        subject: Some(stream_of(member)),
+        subject: Some(subject_of(member)),
         ..RunOptions::default()
     };
     let mut finished = Evaluations::default();
@@ -447,7 +454,7 @@ fn run_earlier_studies(
                        opt: &mut Optimizer|
      -> anyhow::Result<()> {
         let command = DeviceCommand::Assist(ProfileParams::from_slice(x)?);
-        stream.set_device(*t, &command);
+        stream.set_setting(*t, command.setting().as_deref());
         let start = *t;
         ls.reset();
         while stream.peek_time() < start + WINDOW_S {
@@ -465,7 +472,7 @@ fn run_earlier_studies(
         measure(x, &mut t, &mut stream, &mut optimizer)?;
     }
     // The break: zero assistance.
-    stream.set_device(t, &DeviceCommand::ZeroAssistance);
+    stream.set_setting(t, None);
     t += checked.break_s();
     while stream.peek_time() < t {
         stream.next_breath();

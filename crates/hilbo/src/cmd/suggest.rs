@@ -51,7 +51,7 @@ pub struct Args {
     /// Seed of the quasi-random sequences (fit starts, candidates) and of
     /// the MCMC chain.
     #[arg(long, default_value_t = 0)]
-    pub seed: u32,
+    pub seed: u64,
     /// Fully Bayesian proposal: slice-sampled hyperparameters (warm-started
     /// at the MAP fit) and log-EI averaged over the samples (thesis 1.3).
     #[arg(long)]
@@ -102,7 +102,7 @@ pub struct ProposeOptions {
     /// Which proposer runs.
     pub method: Method,
     /// Seed of the quasi-random sequences.
-    pub seed: u32,
+    pub seed: u64,
     /// A prior from earlier subjects (MAP proposals only).
     pub prior: Option<hilbo_core::transfer::PopulationPrior>,
 }
@@ -145,7 +145,7 @@ pub fn propose(
             opt.model()?;
             let config = hilbo_core::mcmc::McmcParams {
                 samples,
-                seed: u64::from(options.seed),
+                seed: options.seed,
                 ..hilbo_core::mcmc::McmcParams::default()
             }
             .check()?;
@@ -161,7 +161,7 @@ pub fn propose(
 fn told_optimizer(
     history: &History,
     space: &Space,
-    seed: u32,
+    seed: u64,
     prior: Option<hilbo_core::transfer::PopulationPrior>,
 ) -> anyhow::Result<Optimizer> {
     let config = OptimizerParams {

@@ -65,7 +65,7 @@ pub(super) fn earlier_session(
     let options = RunOptions {
         speed: Speed::Max,
         journal: None,
-        subject: Some(stream_of(member)),
+        subject: Some(subject_of(member)),
         ..RunOptions::default()
     };
     let mut finished = Evaluations::default();
@@ -203,7 +203,7 @@ pub(super) fn member_priors(
                     })
                     .collect();
                 let settings = PriorSettings {
-                    seed: hilbo_lab::config::fold_seed(m.session_seed),
+                    seed: m.session_seed,
                     ..PriorSettings::default()
                 };
                 let prior = PopulationPrior::fit(&subjects, space.dim(), settings)

@@ -15,10 +15,10 @@
 //! RER_k   = 0.85 + 0.02 e'_k;  (VO2, VCO2) = gases_for_power(P_k, RER_k)
 //! ```
 //!
-//! The device command history enters through [`VirtualBreaths::set_device`]
-//! (called by the runner with each command the device accepted, at its
-//! session time): the cost switches there and `m` is integrated exactly
-//! across the switch. Replaying the same commands at the same times gives the
+//! The device command history enters through
+//! [`BreathStream::set_setting`] (called by the session runner with each
+//! command the device accepted, at its session time): the cost switches
+//! there and `m` is integrated exactly across the switch. Replaying the same commands at the same times gives the
 //! same breaths, bit for bit, which is how a resumed session meets the same
 //! subject.
 //!
@@ -29,11 +29,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use hilbo_core::estimate::EnergyEquation;
+use hilbo_core::estimate::{Breath, BreathStream, EnergyEquation};
 use hilbo_core::space::Space;
-use hilbo_sim::subject::{SubjectError, VirtualSubject};
 
-use crate::device::DeviceCommand;
+use crate::subject::{SubjectError, VirtualSubject};
 
 /// Settings of the virtual breath stream.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -63,21 +62,6 @@ impl VirtualConfig {
     }
 }
 
-/// One virtual breath.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct VirtualBreath {
-    /// Breath number (0-based).
-    pub index: u64,
-    /// Session time (s).
-    pub time_s: f64,
-    /// VO2 (mL/min).
-    pub vo2_ml_min: f64,
-    /// VCO2 (mL/min).
-    pub vco2_ml_min: f64,
-    /// The noiseless metabolic power (W) at the breath.
-    pub true_power_w: f64,
-}
-
 /// The stream.
 #[derive(Debug, Clone)]
 pub struct VirtualBreaths {
@@ -105,7 +89,7 @@ impl VirtualBreaths {
     }
 
     /// A stream of `subject` (e.g. a member of
-    /// [`hilbo_sim::population::Population`]) starting at session time 0 with
+    /// [`crate::population::Population`]) starting at session time 0 with
     /// zero assistance; `config.seed` seeds the breaths.
     pub fn with_subject(config: VirtualConfig, subject: VirtualSubject) -> Self {
         let m0 = subject.no_assistance_cost();
@@ -157,23 +141,19 @@ impl VirtualBreaths {
             self.state_t = t;
         }
     }
+}
 
-    /// The device now holds `command` (from session time `time_s` on).
-    pub fn set_device(&mut self, time_s: f64, command: &DeviceCommand) {
+impl BreathStream for VirtualBreaths {
+    fn set_setting(&mut self, time_s: f64, setting: Option<&[f64]>) {
         self.integrate_to(time_s);
-        self.setting = match command {
-            DeviceCommand::Assist(p) => Some(p.to_array().to_vec()),
-            _ => None,
-        };
+        self.setting = setting.map(<[f64]>::to_vec);
     }
 
-    /// Session time of the next breath.
-    pub fn peek_time(&self) -> f64 {
+    fn peek_time(&self) -> f64 {
         self.next_time
     }
 
-    /// Produce the next breath.
-    pub fn next_breath(&mut self) -> VirtualBreath {
+    fn next_breath(&mut self) -> Breath {
         let k = self.next_index;
         let t = self.next_time;
         self.integrate_to(t);
@@ -186,30 +166,35 @@ impl VirtualBreaths {
         let (vo2, vco2) = self.energy.gases_for_power(power, rer);
         self.next_index += 1;
         self.next_time = t + self.interval(self.next_index);
-        VirtualBreath {
-            index: k,
-            time_s: t,
-            vo2_ml_min: vo2,
-            vco2_ml_min: vco2,
-            true_power_w: self.state_m,
-        }
+        Breath::new(t, vo2, vco2)
     }
+}
+
+/// The virtual subject of `hilbo run`: the person and the breaths seeded
+/// by `seed` with the defaults of [`VirtualConfig::new`], boxed for the
+/// session runner (`hilbo_lab::runner::SubjectFactory::new(default_stream)`).
+///
+/// # Errors
+/// The [`SubjectError`]'s message if the subject cannot be built on
+/// `space`.
+pub fn default_stream(seed: u64, space: &Space) -> Result<Box<dyn BreathStream>, String> {
+    VirtualBreaths::new(VirtualConfig::new(seed), space)
+        .map(|s| Box::new(s) as Box<dyn BreathStream>)
+        .map_err(|e| e.to_string())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::device::default_space;
 
     #[test]
     fn deterministic_and_first_order() {
-        let space = default_space();
+        let space = crate::subject::tests::space();
         let mut a = VirtualBreaths::new(VirtualConfig::new(5), &space).unwrap();
         let mut b = VirtualBreaths::new(VirtualConfig::new(5), &space).unwrap();
         let x = a.subject().optimum().to_vec();
-        let cmd = DeviceCommand::Assist(crate::device::ProfileParams::from_slice(&x).unwrap());
-        a.set_device(10.0, &cmd);
-        b.set_device(10.0, &cmd);
+        a.set_setting(10.0, Some(&x));
+        b.set_setting(10.0, Some(&x));
         let mut last = None;
         for _ in 0..200 {
             let (ba, bb) = (a.next_breath(), b.next_breath());
@@ -222,5 +207,14 @@ mod tests {
         let c = a.subject().steady_state_cost(&x, a.state_t).unwrap();
         assert!((a.state_m - c).abs() / c < 1e-3);
         assert!(c < a.subject().no_assistance_cost());
+        // Zero assistance from 600 s: the response climbs back towards the
+        // no-assistance cost.
+        a.set_setting(600.0, None);
+        while a.peek_time() < 1200.0 {
+            a.next_breath();
+        }
+        let c0 = a.cost_at(a.state_t);
+        assert!((a.state_m - c0).abs() / c0 < 1e-3);
+        assert!(c0 > c);
     }
 }
