@@ -24,6 +24,8 @@ pub mod source;
 /// What the crate's tests share: a session on `hilbo_sim`'s virtual subject.
 #[cfg(test)]
 pub(crate) mod testing {
+    use hilbo_core::optimizer::{Optimizer, OptimizerParams, OptimizerState};
+
     use crate::runner::{RunOptions, SubjectFactory};
 
     /// [`RunOptions::default`] with `hilbo_sim`'s virtual subject.
@@ -32,5 +34,24 @@ pub(crate) mod testing {
             subject: Some(SubjectFactory::new(hilbo_sim::breaths::default_stream)),
             ..RunOptions::default()
         }
+    }
+
+    /// The state of a default optimiser on the device space told `n`
+    /// evaluations of a bowl (deterministic points spread over the cube).
+    pub(crate) fn optimizer_state(n: usize) -> OptimizerState {
+        let space = crate::device::default_space();
+        let mut opt = Optimizer::new(
+            space.clone(),
+            OptimizerParams::default().check().expect("default params"),
+        );
+        for i in 0..n {
+            let u: Vec<f64> = (0..space.dim())
+                .map(|d| ((i * 7 + d * 3) % 11) as f64 / 10.0)
+                .collect();
+            let x = space.from_unit(&u).expect("in the cube");
+            let y = 300.0 + u.iter().map(|v| (v - 0.4) * (v - 0.4)).sum::<f64>() * 50.0;
+            opt.tell(&x, y, 4.0).expect("told");
+        }
+        opt.state()
     }
 }

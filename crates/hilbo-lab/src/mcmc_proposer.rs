@@ -100,24 +100,9 @@ impl BackgroundProposer for McmcProposer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hilbo_core::optimizer::{Optimizer, OptimizerParams, ProposalSource};
+    use hilbo_core::optimizer::ProposalSource;
 
-    fn state(n: usize) -> OptimizerState {
-        let space = crate::device::default_space();
-        let mut opt = Optimizer::new(
-            space.clone(),
-            OptimizerParams::default().check().expect("default params"),
-        );
-        for i in 0..n {
-            let u: Vec<f64> = (0..space.dim())
-                .map(|d| ((i * 7 + d * 3) % 11) as f64 / 10.0)
-                .collect();
-            let x = space.from_unit(&u).expect("in the cube");
-            let y = 300.0 + u.iter().map(|v| (v - 0.4) * (v - 0.4)).sum::<f64>() * 50.0;
-            opt.tell(&x, y, 4.0).expect("told");
-        }
-        opt.state()
-    }
+    use crate::testing::optimizer_state as state;
 
     #[test]
     fn proposals_are_fully_bayesian_inside_the_space_and_reproducible() {

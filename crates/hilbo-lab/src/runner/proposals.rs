@@ -317,23 +317,9 @@ fn cannot_compute(job: u64) -> Answer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hilbo_core::optimizer::{Optimizer, OptimizerParams};
+    use hilbo_core::optimizer::Optimizer;
 
-    fn state(n: usize) -> OptimizerState {
-        let space = crate::device::default_space();
-        let mut opt = Optimizer::new(
-            space.clone(),
-            OptimizerParams::default().check().expect("default params"),
-        );
-        for i in 0..n {
-            let u: Vec<f64> = (0..space.dim())
-                .map(|d| ((i * 7 + d * 3) % 11) as f64 / 10.0)
-                .collect();
-            let x = space.from_unit(&u).expect("in the cube");
-            opt.tell(&x, 300.0 + u[0] * 40.0, 4.0).expect("told");
-        }
-        opt.state()
-    }
+    use crate::testing::optimizer_state as state;
 
     /// Proposes the state's first observation, counting calls.
     struct Echo(usize);
