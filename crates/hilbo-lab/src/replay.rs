@@ -56,7 +56,8 @@ use serde::{Deserialize, Serialize};
 use hilbo_core::Estimate;
 use hilbo_core::estimate::{Estimator, MetabolicUkf};
 use hilbo_core::stopping::{
-    CheckedRuleConfig, GittinsCache, RuleKind, StopReason, StoppingError, StoppingRule, Verdict,
+    CheckedRuleConfig, GittinsCache, RuleKind, StopReason, StoppingError, StoppingRule,
+    decide_breath,
 };
 
 use crate::config::{ConfigError, ExperimentConfig, StoppingSpec};
@@ -403,28 +404,16 @@ fn run_rule(
                 continue;
             };
             last = Some(e);
-            let (reason, statistic) = match m.incumbent {
-                Some(inc) => match rule.decide(step, &e, &inc) {
-                    Ok(dec) => {
-                        let r = match dec.verdict {
-                            Verdict::Continue => None,
-                            Verdict::Stop(r) => Some(r),
-                        };
-                        (r, Some(dec.statistic).filter(|s| s.is_finite()))
-                    }
-                    // As the engine: a rule error ends the evaluation.
-                    Err(_) => (Some(StopReason::RuleError), None),
-                },
-                None => {
-                    let n = rule.max_measurements();
-                    (
-                        (step >= n).then_some(StopReason::MaximumLength),
-                        Some(step as f64),
-                    )
-                }
-            };
-            let reason = reason
-                .or_else(|| (d.elapsed_s >= max_seconds).then_some(StopReason::MaximumDuration));
+            let dec = decide_breath(
+                rule,
+                step,
+                &e,
+                m.incumbent.as_ref(),
+                d.elapsed_s,
+                max_seconds,
+            );
+            // As the engine: a rule error ends the evaluation.
+            let (reason, statistic) = (dec.stop, Some(dec.statistic).filter(|s| s.is_finite()));
             if let Some(r) = reason {
                 return Ok((
                     Some(StopPoint {

@@ -104,6 +104,7 @@ mod adaptive;
 mod config;
 mod gittins;
 mod measures;
+mod protocol;
 mod rules;
 
 use serde::{Deserialize, Serialize};
@@ -122,6 +123,7 @@ pub use gittins::{
 pub use measures::{
     SuccessThreshold, probability_of_improvement, standard_normal_cdf, standardized_difference,
 };
+pub use protocol::{BreathDecision, decide_breath, decide_fixed};
 pub use rules::{FixedWindow, GittinsRule, Rule, SigmaOffset};
 
 /// The Gittins success threshold `T` of a live session whose config names no

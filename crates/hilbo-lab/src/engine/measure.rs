@@ -6,7 +6,7 @@
 //! `(x, mu_t, sigma_t^2)` (eq 1.11).
 
 use hilbo_core::estimate::{Breath, Estimator, Verdict as BreathVerdict};
-use hilbo_core::stopping::{StopReason, StoppingRule, Verdict};
+use hilbo_core::stopping::{BreathDecision, StopReason, decide_breath, decide_fixed};
 
 use super::{
     Action, AlarmKind, ClockClass, CostInterval, DecisionRecord, Engine, EvaluationRecord, Phase,
@@ -97,49 +97,33 @@ impl Engine {
         let index = cur.index;
         let phase = self.phase;
         let max_s = self.config.max_seconds();
-        let (statistic, threshold, stop) = match phase {
+        let d = match phase {
             Phase::Optimisation => {
                 let incumbent = self.incumbent.as_ref().map(|i| i.estimate);
-                match incumbent {
-                    Some(inc) => match self.rule.decide(step, &estimate, &inc) {
-                        Ok(d) => {
-                            let reason = match d.verdict {
-                                Verdict::Continue => None,
-                                Verdict::Stop(r) => Some(r),
-                            };
-                            (d.statistic, d.threshold, reason)
-                        }
-                        Err(e) => {
-                            self.alarm(AlarmKind::EstimatorFailed, e.to_string(), out);
-                            (f64::NAN, f64::NAN, Some(StopReason::RuleError))
-                        }
-                    },
-                    None => {
-                        let n = self.rule.max_measurements();
-                        (
-                            step as f64,
-                            n as f64,
-                            (step >= n).then_some(StopReason::MaximumLength),
-                        )
-                    }
-                }
+                decide_breath(
+                    &mut self.rule,
+                    step,
+                    &estimate,
+                    incumbent.as_ref(),
+                    elapsed,
+                    max_s,
+                )
             }
             Phase::Validation => {
                 let d = self.config.validation_duration_s();
-                (elapsed, d, (elapsed >= d).then_some(StopReason::Duration))
+                BreathDecision {
+                    statistic: elapsed,
+                    threshold: d,
+                    stop: (elapsed >= d).then_some(StopReason::Duration),
+                    error: None,
+                }
             }
-            _ => {
-                let n = self.config.exploration_breaths();
-                (
-                    step as f64,
-                    n as f64,
-                    (step >= n).then_some(StopReason::MaximumLength),
-                )
-            }
+            _ => decide_fixed(step, self.config.exploration_breaths(), elapsed, max_s),
         };
-        let stop = stop.or_else(|| {
-            (phase != Phase::Validation && elapsed >= max_s).then_some(StopReason::MaximumDuration)
-        });
+        if let Some(e) = &d.error {
+            self.alarm(AlarmKind::EstimatorFailed, e.clone(), out);
+        }
+        let (statistic, threshold, stop) = (d.statistic, d.threshold, d.stop);
         if let Some(c) = self.current.as_mut() {
             c.powers.push((elapsed, power));
             c.estimates.push(estimate);
