@@ -119,7 +119,7 @@
     const opt = ev.map((e, i) => (e.phase !== "exploration" ? mean[i] : null));
     let best = null;
     const bestSoFar = ev.map((e, i) => {
-      if (e.told && mean[i] !== null && (best === null || mean[i] < best)) best = mean[i];
+      if (e.told && !e.invalid && mean[i] !== null && (best === null || mean[i] < best)) best = mean[i];
       return best;
     });
     const hi = mean.map((v, i) => (v === null ? null : v + 2 * s[i]));
@@ -240,7 +240,8 @@
   function current() {
     const cur = state.current, inc = state.incumbent, u = unit();
     const n = cur ? cur.mean.length : 0;
-    $("cur-title").textContent = cur ? "#" + cur.index + " · " + cur.phase + " · chosen by " + cur.proposer : (state.phase === "break" ? "— break" : "");
+    const again = cur && cur.remeasure_of !== null && cur.remeasure_of !== undefined ? " of #" + cur.remeasure_of : "";
+    $("cur-title").textContent = cur ? "#" + cur.index + " · " + cur.phase + " · chosen by " + cur.proposer + again : (state.phase === "break" ? "— break" : "");
     const maxb = state.session ? state.session.max_breaths : 0;
     $("cur-breaths").innerHTML = "";
     $("cur-breaths").append(String(n), el("small", null, " / " + maxb));
@@ -301,25 +302,44 @@
     if (!state.commands.length) cm.appendChild(el("li", "muted", "none yet"));
   }
 
+  function live() { return !STATIC && state.live && state.phase !== "done"; }
+  let tableKey = null;
   function table() {
     const t = $("eval-table");
     const head = t.tHead, body = t.tBodies[0];
     if (!head.rows.length) {
       const tr = head.insertRow();
-      ["#", "phase", "chosen by"].concat(params().map((p) => p.name), ["breaths", "estimate", "±σ", "statistic", "ended by", "told"])
-        .forEach((h, i) => { const th = el("th", i < 3 || i > 9 + params().length - 6 ? "l" : null, h); tr.appendChild(th); });
+      const left = ["#", "phase", "chosen by", "ended by", "told", "valid", ""];
+      ["#", "phase", "chosen by"].concat(params().map((p) => p.name), ["breaths", "estimate", "±σ", "statistic", "ended by", "told", "valid", ""])
+        .forEach((h) => tr.appendChild(el("th", left.includes(h) ? "l" : null, h)));
     }
+    // Rebuilt only when it changed, so a row's button stays put under the pointer.
+    const key = JSON.stringify([state.evaluations, live()]);
+    if (key === tableKey) return;
+    tableKey = key;
     let bestIdx = null, best = null;
-    state.evaluations.forEach((e) => { if (e.told && e.estimate && (best === null || e.estimate.mean < best)) { best = e.estimate.mean; bestIdx = e.index; } });
+    state.evaluations.forEach((e) => { if (e.told && !e.invalid && e.estimate && (best === null || e.estimate.mean < best)) { best = e.estimate.mean; bestIdx = e.index; } });
     body.innerHTML = "";
     state.evaluations.slice().reverse().forEach((e) => {
       const tr = body.insertRow();
-      if (e.index === bestIdx) tr.className = "best";
-      const cells = [[e.index, "l"], [e.phase, "l"], [e.proposer, "l"]];
+      tr.id = "eval-row-" + e.index;
+      if (e.invalid) tr.className = "invalid";
+      else if (e.index === bestIdx) tr.className = "best";
+      const by = e.proposer + (e.remeasure_of !== null && e.remeasure_of !== undefined ? " of #" + e.remeasure_of : "");
+      const cells = [[e.index, "l"], [e.phase, "l"], [by, "l"]];
       params().forEach((_, j) => cells.push([e.setting.length ? num(e.setting[j], 2) : "zero"]));
       cells.push([e.breaths], [e.estimate ? num(e.estimate.mean, 1) : "–"], [e.estimate ? num(sd(e.estimate), 1) : "–"],
-        [e.statistic === null || e.statistic === undefined ? "–" : num(e.statistic, 3)], [e.reason, "l"], [e.told ? "yes" : "no", "l"]);
+        [e.statistic === null || e.statistic === undefined ? "–" : num(e.statistic, 3)], [e.reason, "l"], [e.told ? "yes" : "no", "l"],
+        [e.invalid ? "invalid: " + e.invalid : "yes", e.invalid ? "l why" : "l"]);
       cells.forEach(([v, c]) => tr.appendChild(el("td", c || null, String(v))));
+      const act = el("td", "l");
+      if (!e.invalid && live()) {
+        const b = el("button", "btn small mark-invalid", "Mark invalid");
+        b.type = "button";
+        b.dataset.index = e.index;
+        act.appendChild(b);
+      }
+      tr.appendChild(act);
     });
     if (!state.evaluations.length) { const tr = body.insertRow(); const td = el("td", "l muted", "none finished yet"); td.colSpan = 20; tr.appendChild(td); }
   }
@@ -334,7 +354,8 @@
     if (s.best_cost) item("best estimated cost", num(s.best_cost.mean, 1) + " " + s.unit + " (95 %: " + num(s.best_cost.lower95, 1) + "–" + num(s.best_cost.upper95, 1) + ")");
     if (s.reduction_pct !== null && s.reduction_pct !== undefined) item("reduction vs baseline", num(s.reduction_pct, 1) + " %");
     item("time used", clock(s.time_used_s) + " (" + clock(s.optimisation_time_s) + " optimising)");
-    item("evaluations", s.evaluations + " (" + s.optimisation_evaluations + " optimising, " + num(s.evaluations_saved, 1) + " saved by stopping)");
+    item("evaluations", s.evaluations + " (" + s.optimisation_evaluations + " optimising, " + num(s.evaluations_saved, 1) + " saved by stopping" +
+      (s.invalid_evaluations ? ", " + s.invalid_evaluations + " invalid" : "") + ")");
     if (s.best_setting) item("best setting", params().map((p, j) => p.name + " " + num(s.best_setting[j], 2)).join(", "));
   }
 
@@ -350,7 +371,7 @@
     try {
       const r = await fetch("/api/command", { method: "POST", headers: headers, body: JSON.stringify(cmd) });
       const body = await r.json().catch(() => ({}));
-      if (r.ok) message("sent: " + cmd.command, true);
+      if (r.ok) message("sent: " + cmd.command + (cmd.command === "invalidate" ? (cmd.evaluation === null ? " (current)" : " #" + cmd.evaluation) : ""), true);
       else message(body.error || ("refused (" + r.status + ")"), false);
     } catch (e) { message("cannot reach the session: " + e, false); }
   }
@@ -379,6 +400,14 @@
     $("btn-skip").disabled = !live || !state.current;
     $("btn-stop").disabled = !live;
     $("btn-override").disabled = !live;
+    $("btn-invalidate").disabled = !live || !state.current;
+  }
+  // The reason is required: the server refuses a command without one too.
+  function invalidate(index) {
+    const reason = $("invalid-reason").value.trim();
+    $("invalid-reason").classList.toggle("bad", !reason);
+    if (!reason) { message("a reason is required to mark an evaluation invalid", false); return; }
+    send({ command: "invalidate", evaluation: index, reason: reason });
   }
   function wire() {
     $("btn-pause").addEventListener("click", () => send({ command: "pause" }));
@@ -386,6 +415,11 @@
     $("btn-skip").addEventListener("click", () => send({ command: "skip" }));
     $("btn-stop").addEventListener("click", () => { if (confirm("Stop the session now? This cannot be undone.")) send({ command: "stop" }); });
     $("btn-fill-next").addEventListener("click", fillNext);
+    $("invalid-form").addEventListener("submit", (ev) => { ev.preventDefault(); invalidate(null); });
+    $("eval-table").addEventListener("click", (ev) => {
+      const b = ev.target.closest("button.mark-invalid");
+      if (b) invalidate(Number(b.dataset.index));
+    });
     $("override-form").addEventListener("submit", (ev) => {
       ev.preventDefault();
       const ps = params();
@@ -410,6 +444,9 @@
     document.body.dataset.phase = s.phase;
     document.body.dataset.paused = s.paused;
     document.body.dataset.evaluations = s.evaluations.length;
+    document.body.dataset.current = s.current ? s.current.index : "";
+    document.body.dataset.invalid = s.evaluations.filter((e) => e.invalid).length;
+    document.body.dataset.remeasuring = s.current && s.current.remeasure_of !== null && s.current.remeasure_of !== undefined ? s.current.remeasure_of : "";
     header(); current(); overrideForm(); controls(); logs(); table(); summary();
     currentChart(); ruleChart(); profileChart(); historyChart(); slicesView();
   }

@@ -57,6 +57,9 @@ use hilbo_core::stopping::{
 
 use crate::device::{DEFAULT_MAX_PEAK_FORCE_N, GuardError, SafetyGuard, default_space};
 
+mod quality;
+pub use quality::{MAX_REMEASURE, QualitySpec};
+
 /// The largest `mcmc_samples` (hyperparameter samples of the MCMC chain).
 pub const MAX_MCMC_SAMPLES: usize = 256;
 
@@ -401,6 +404,8 @@ pub struct ExperimentConfig {
     /// none).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub prior: Option<crate::prior::PriorSpec>,
+    /// Invalid evaluations and the plausibility check (`[quality]`).
+    pub quality: QualitySpec,
 }
 
 impl Default for ExperimentConfig {
@@ -431,6 +436,7 @@ impl Default for ExperimentConfig {
             recommendation: RecommendationSpec::default(),
             model: ModelOptions::default(),
             prior: None,
+            quality: QualitySpec::default(),
         }
     }
 }
@@ -653,6 +659,7 @@ impl ExperimentConfig {
         in_range("break_min", self.break_min, 0.0, 60.0)?;
         in_range("silence_s", self.silence_s, 5.0, 600.0)?;
         in_range("max_breath_gap_s", self.max_breath_gap_s, 5.0, 3600.0)?;
+        self.quality.check()?;
         in_range("mcmc_compute_s", self.mcmc_compute_s, 0.0, 600.0)?;
         if !(1..=MAX_MCMC_SAMPLES).contains(&self.mcmc_samples) {
             return Err(bad(
@@ -921,6 +928,11 @@ impl CheckedExperiment {
     /// Seconds without a breath before the cart counts as silent.
     pub fn silence_s(&self) -> f64 {
         self.raw.silence_s
+    }
+
+    /// Invalid evaluations and the plausibility check (`[quality]`).
+    pub fn quality(&self) -> &QualitySpec {
+        &self.raw.quality
     }
     /// The largest forward jump (s) of the cart's clock a breath may make.
     pub fn max_breath_gap_s(&self) -> f64 {

@@ -232,7 +232,10 @@ pub struct SessionExport {
     /// The finished evaluations, in order: the engine's records, written
     /// with the final estimate as `mean` and `variance` (`index`, `phase`,
     /// `setting`, `proposer`, `start_s`, `end_s`, `breaths`, `mean`,
-    /// `variance`, `statistic`, `reason`, `told`).
+    /// `variance`, `statistic`, `reason`, `told`, and, when set,
+    /// `invalid`, the reason it was marked invalid, and `remeasure_of`).
+    /// An evaluation marked invalid after it finished appears once, in its
+    /// final state ([`final_records`]).
     #[serde(with = "flat_evaluations")]
     pub evaluations: Vec<EvaluationRecord>,
     /// The proposals, in order.
@@ -260,6 +263,25 @@ pub struct SessionExport {
 }
 
 mod flat_evaluations;
+
+/// The final state of every evaluation from the journal's evaluation rows:
+/// an evaluation marked invalid after it finished has a second row
+/// ([`Action::EvaluationInvalidated`]); the last row of each index is kept,
+/// in the order the evaluations first appear.
+pub fn final_records(rows: impl IntoIterator<Item = EvaluationRecord>) -> Vec<EvaluationRecord> {
+    let mut out: Vec<EvaluationRecord> = Vec::new();
+    let mut at: HashMap<usize, usize> = HashMap::new();
+    for r in rows {
+        match at.get(&r.index) {
+            Some(&k) => out[k] = r,
+            None => {
+                at.insert(r.index, out.len());
+                out.push(r);
+            }
+        }
+    }
+    out
+}
 
 fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
@@ -291,11 +313,12 @@ impl SessionExport {
             unit: checked.energy().unit().to_string(),
             wal: journal.wal().clone(),
         };
-        let records: Vec<EvaluationRecord> = journal
-            .evaluations::<EvaluationRecord>()?
-            .into_iter()
-            .map(|r| r.payload)
-            .collect();
+        let records = final_records(
+            journal
+                .evaluations::<EvaluationRecord>()?
+                .into_iter()
+                .map(|r| r.payload),
+        );
         let mut proposals = match_proposals(
             journal
                 .proposals::<Action>()?
@@ -502,6 +525,9 @@ impl SessionExport {
                 "statistic",
                 "reason",
                 "told",
+                "valid",
+                "invalid_reason",
+                "remeasure_of",
             ]
             .iter()
             .map(|s| s.to_string()),
@@ -518,6 +544,9 @@ impl SessionExport {
                 num(e.statistic),
                 e.reason.to_string(),
                 e.told.to_string(),
+                e.invalid.is_none().to_string(),
+                e.invalid.clone().unwrap_or_default(),
+                e.remeasure_of.map(|i| i.to_string()).unwrap_or_default(),
             ]);
             r
         });

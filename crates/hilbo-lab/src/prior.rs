@@ -253,7 +253,12 @@ pub fn read_journal(path: &Path, space: &Space) -> Result<PriorSubject, PriorErr
     let rows = j
         .evaluations::<EvaluationRecord>()
         .map_err(|e| fail(e.to_string()))?;
-    let records: Vec<EvaluationRecord> = rows.into_iter().map(|r| r.payload).collect();
+    // Evaluations marked invalid are no part of the subject's data.
+    let records: Vec<EvaluationRecord> =
+        crate::export::final_records(rows.into_iter().map(|r| r.payload))
+            .into_iter()
+            .filter(|e| e.invalid.is_none())
+            .collect();
     let label = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())

@@ -16,7 +16,7 @@
 //! | `GET /` | the page (HTML with its script, its style and uPlot inlined) |
 //! | `GET /api/state` | the [`DashboardState`] as JSON |
 //! | `GET /api/events` | server-sent events: one `state` event with the full state on connect, then the full state again whenever it changed, at most five times a second |
-//! | `POST /api/command` | an [`OperatorCommand`] as JSON (`{"command":"pause"}`, `{"command":"override","setting":[..]}`) |
+//! | `POST /api/command` | an [`OperatorCommand`] as JSON (`{"command":"pause"}`, `{"command":"override","setting":[..]}`, `{"command":"invalidate","evaluation":3,"reason":"mask leak"}`) |
 //!
 //! Sending the full state rather than deltas keeps every browser, a reload
 //! and a resumed session trivially identical; the state of a 40-minute
@@ -46,7 +46,9 @@
 //! applies it. An override is checked first with the engine's own checks
 //! ([`crate::engine::view::check_setting`]: the space's bounds, the profile
 //! constraints, the safety guard) and refused with the message the page
-//! shows; the engine checks it again.
+//! shows; the engine checks it again. An invalidation is checked the same
+//! way: its reason ([`crate::engine::check_invalid_reason`]), and that the
+//! evaluation is the current one or a finished, still valid one.
 //!
 //! The server runs on its own small tokio runtime, so the runner stays
 //! synchronous. The charts are uPlot (MIT, vendored under

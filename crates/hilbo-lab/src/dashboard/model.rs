@@ -67,6 +67,9 @@ pub struct CurrentView {
     pub start_s: f64,
     /// Why it is held (`paused`, `cart_silent`, `device_fault`), if it is.
     pub held: Option<String>,
+    /// The invalid evaluation it measures again, if it is a re-measure.
+    #[serde(default)]
+    pub remeasure_of: Option<usize>,
     /// Seconds since the parameter change, per accepted breath.
     pub elapsed_s: Vec<f64>,
     /// Measured power per breath.
@@ -273,7 +276,9 @@ impl SessionModel {
                         self.state.rejected.drain(..n - REJECTED_KEPT);
                     }
                 }
-                Action::EvaluationFinished(_) => self.slices_due = true,
+                Action::EvaluationFinished(_) | Action::EvaluationInvalidated(_) => {
+                    self.slices_due = true
+                }
                 Action::SessionFinished(s) => {
                     self.state.summary = Some(s.clone());
                     self.slices_due = true;
@@ -310,6 +315,7 @@ impl SessionModel {
             proposer: c.proposer,
             start_s: c.start_s,
             held: c.held,
+            remeasure_of: c.remeasure_of,
             elapsed_s: c.powers.iter().map(|p| p.0).collect(),
             power: c.powers.iter().map(|p| p.1).collect(),
             mean: c.estimates.iter().map(|e| e.mean()).collect(),

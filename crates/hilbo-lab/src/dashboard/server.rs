@@ -161,7 +161,7 @@ pub(crate) fn vet(shared: &Shared, body: &[u8]) -> Result<OperatorCommand, (Stat
         (
             StatusCode::BAD_REQUEST,
             format!(
-                "not a command ({e}); send {{\"command\": \"pause\" | \"resume\" | \"skip\" | \"stop\"}} or {{\"command\": \"override\", \"setting\": [..]}}"
+                "not a command ({e}); send {{\"command\": \"pause\" | \"resume\" | \"skip\" | \"stop\"}}, {{\"command\": \"override\", \"setting\": [..]}} or {{\"command\": \"invalidate\", \"evaluation\": N or null, \"reason\": \"..\"}}"
             ),
         )
     })?;
@@ -169,6 +169,41 @@ pub(crate) fn vet(shared: &Shared, body: &[u8]) -> Result<OperatorCommand, (Stat
         let m = lock(&shared.model);
         if !m.state().live || m.state().phase == Phase::Done {
             return Err((StatusCode::CONFLICT, "the session is over".into()));
+        }
+    }
+    if let OperatorCommand::Invalidate { evaluation, reason } = &command {
+        crate::engine::check_invalid_reason(reason).map_err(|why| {
+            (
+                StatusCode::BAD_REQUEST,
+                format!("invalidation refused: {why}"),
+            )
+        })?;
+        let m = lock(&shared.model);
+        let s = m.state();
+        let current = s.current.as_ref().map(|c| c.index);
+        match evaluation {
+            None if current.is_none() => {
+                return Err((
+                    StatusCode::CONFLICT,
+                    "invalidation refused: no evaluation is being measured".into(),
+                ));
+            }
+            Some(i) if current != Some(*i) => match s.evaluations.iter().find(|e| e.index == *i) {
+                None => {
+                    return Err((
+                        StatusCode::BAD_REQUEST,
+                        format!("invalidation refused: there is no evaluation {i}"),
+                    ));
+                }
+                Some(e) if e.invalid.is_some() => {
+                    return Err((
+                        StatusCode::CONFLICT,
+                        format!("invalidation refused: evaluation {i} is already invalid"),
+                    ));
+                }
+                Some(_) => {}
+            },
+            _ => {}
         }
     }
     if let OperatorCommand::Override { setting } = &command {

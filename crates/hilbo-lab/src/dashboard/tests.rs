@@ -208,6 +208,8 @@ fn slices_are_not_recomputed_per_breath_and_wait_for_a_live_event() {
         statistic: None,
         reason: hilbo_core::stopping::StopReason::Skipped,
         told: false,
+        invalid: None,
+        remeasure_of: None,
     });
     let tick = Event::Tick { time_s: 1.0 };
     m.observe(&engine, &tick, std::slice::from_ref(&fake), false);
@@ -374,6 +376,34 @@ fn loopback_needs_no_token_and_commands_are_vetted() {
     let good = engine.snapshot().current.unwrap().setting.unwrap();
     let body = serde_json::json!({"command": "override", "setting": good}).to_string();
     assert_eq!(post(addr, &body, token).0, 202);
+    // An invalidation needs a reason and an evaluation that exists.
+    let (status, body) = post(addr, r#"{"command":"invalidate","reason":" "}"#, token);
+    assert_eq!(status, 400);
+    assert!(body.contains("reason is required"), "{body}");
+    let long = serde_json::json!({"command": "invalidate", "reason": "x".repeat(201)});
+    let (status, body) = post(addr, &long.to_string(), token);
+    assert_eq!(status, 400);
+    assert!(body.contains("at most 200"), "{body}");
+    let (status, body) = post(
+        addr,
+        r#"{"command":"invalidate","evaluation":4,"reason":"mask leak"}"#,
+        token,
+    );
+    assert_eq!(status, 400);
+    assert!(body.contains("no evaluation 4"), "{body}");
+    // The current one (evaluation 0 is being measured).
+    let (status, body) = post(
+        addr,
+        r#"{"command":"invalidate","reason":"mask leak"}"#,
+        token,
+    );
+    assert_eq!(status, 202, "{body}");
+    let (status, _) = post(
+        addr,
+        r#"{"command":"invalidate","evaluation":0,"reason":"mask leak"}"#,
+        token,
+    );
+    assert_eq!(status, 202);
     // After the end, commands are refused.
     d.finish();
     assert_eq!(post(addr, r#"{"command":"skip"}"#, token).0, 409);

@@ -28,6 +28,43 @@ pub enum OperatorCommand {
         /// The setting, in the space's units.
         setting: Vec<f64>,
     },
+    /// Mark an evaluation invalid (the person stumbled, held the rails,
+    /// the mask leaked): it is taken out of the model and its setting is
+    /// measured again (see the engine's *Invalid evaluations*).
+    Invalidate {
+        /// The evaluation's index; `None`: the one being measured, which
+        /// ends now.
+        #[serde(default)]
+        evaluation: Option<usize>,
+        /// Why (required: 1 to [`MAX_INVALID_REASON_CHARS`] characters,
+        /// not only blanks).
+        reason: String,
+    },
+}
+
+/// The longest reason of an [`OperatorCommand::Invalidate`], in characters.
+pub const MAX_INVALID_REASON_CHARS: usize = 200;
+
+/// The reason of an [`OperatorCommand::Invalidate`], trimmed.
+///
+/// # Errors
+/// A message for the operator when it is empty (or only blanks) or longer
+/// than [`MAX_INVALID_REASON_CHARS`] characters.
+pub fn check_invalid_reason(reason: &str) -> Result<&str, String> {
+    let r = reason.trim();
+    let n = r.chars().count();
+    if n == 0 {
+        Err(
+            "a reason is required to mark an evaluation invalid (e.g. \"stumbled\", \"mask leak\")"
+                .into(),
+        )
+    } else if n > MAX_INVALID_REASON_CHARS {
+        Err(format!(
+            "the reason is {n} characters long; at most {MAX_INVALID_REASON_CHARS} are allowed"
+        ))
+    } else {
+        Ok(r)
+    }
 }
 
 /// What the world tells the engine.
@@ -245,6 +282,10 @@ pub enum Action {
     Decision(DecisionRecord),
     /// An evaluation finished.
     EvaluationFinished(EvaluationRecord),
+    /// A finished evaluation was marked invalid afterwards: its record, now
+    /// with `invalid` set (journaled as a second row of that evaluation; the
+    /// last row of an evaluation is its final state).
+    EvaluationInvalidated(EvaluationRecord),
     /// The next setting was chosen.
     ProposalMade {
         /// Who chose it.

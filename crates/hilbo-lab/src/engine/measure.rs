@@ -142,6 +142,7 @@ impl Engine {
         });
         if let Some(c) = self.current.as_mut() {
             c.powers.push((elapsed, power));
+            c.gases.push((time_s, vo2, vco2));
             c.estimates.push(estimate);
             c.statistics.push((statistic, threshold));
         }
@@ -173,13 +174,26 @@ impl Engine {
     /// Finish the current evaluation; tell the optimiser when it has enough
     /// breaths.
     pub(super) fn finish_current(&mut self, reason: StopReason, out: &mut Vec<Action>) {
+        self.finish_current_as(reason, None, out);
+    }
+
+    /// [`Self::finish_current`]; with `invalid`, the evaluation is marked
+    /// invalid for that reason: not told, not the next start value, no
+    /// exploration trace, no validation result.
+    pub(super) fn finish_current_as(
+        &mut self,
+        reason: StopReason,
+        invalid: Option<String>,
+        out: &mut Vec<Action>,
+    ) {
         let Some(cur) = self.current.take() else {
             return;
         };
+        let valid = invalid.is_none();
         let estimate = cur.estimates.last().copied();
         let min = self.config.min_breaths();
         let mut told = false;
-        if let (Some(e), Some(x)) = (estimate, cur.setting.as_ref()) {
+        if let (Some(e), Some(x), true) = (estimate, cur.setting.as_ref(), valid) {
             if cur.phase != Phase::Validation && cur.estimates.len() >= min {
                 match self.optimizer.tell(x, e.mean(), e.variance()) {
                     Ok(()) => told = true,
@@ -188,18 +202,23 @@ impl Engine {
             }
             self.previous = Some(e);
         }
-        if cur.phase == Phase::Exploration {
+        if cur.phase == Phase::Exploration && valid {
             self.exploration_traces
                 .push((cur.powers.clone(), cur.estimates.clone(), None));
+            self.exploration_evals.push(cur.index);
         }
-        if cur.phase == Phase::Validation {
+        if cur.phase == Phase::Validation && valid {
             if let Some(ci) = cur.condition {
                 if let Some(c) = self.config.validation().get(ci) {
                     let label = validation_labels(self.config.validation()).swap_remove(ci);
+                    self.validation_evals.push((cur.index, ci));
+                    // One past the last kept result (an invalid one is
+                    // taken out, its place in the order stays used).
+                    let order = self.validation.last().map_or(0, |v| v.order + 1);
                     self.validation.push(ValidationResult {
                         condition: c.clone(),
                         label,
-                        order: self.validation.len(),
+                        order,
                         setting: cur.setting.clone(),
                         start_s: cur.start_s,
                         end_s: self.time_s,
@@ -223,9 +242,20 @@ impl Engine {
             statistic: cur.statistics.last().map(|s| s.0).filter(|s| s.is_finite()),
             reason,
             told,
+            invalid,
+            remeasure_of: cur.remeasure_of,
         };
         self.evaluations.push(record.clone());
         out.push(Action::EvaluationFinished(record));
+        if valid && self.protocol >= 2 {
+            if let Some(why) = super::quality::implausible(&cur.gases, self.config.quality()) {
+                let msg = format!(
+                    "evaluation {} looks implausible: {why}; if the measurement went wrong, mark it invalid to measure it again",
+                    cur.index
+                );
+                self.alarm(AlarmKind::ImplausibleEvaluation, msg, out);
+            }
+        }
     }
 
     /// After an evaluation finished by its rule: start the next one.

@@ -51,6 +51,48 @@
 //!   the next setting, after the bounds and the safety guard accepted it
 //!   (otherwise an alarm, and the proposal stands).
 //!
+//! # Invalid evaluations
+//!
+//! [`OperatorCommand::Invalidate`] marks an evaluation whose measurement
+//! went wrong invalid, with the operator's reason (required, at most
+//! [`MAX_INVALID_REASON_CHARS`] characters; a bad or impossible one is
+//! refused with [`AlarmKind::InvalidateRefused`] and changes nothing):
+//!
+//! - the current one ends at once, as a skip, and is never told; its final
+//!   estimate is not the next evaluation's start value;
+//! - a finished one is marked afterwards ([`Action::EvaluationInvalidated`]):
+//!   if it was told, its observation is taken out of the optimiser and the
+//!   hyperparameters are refitted on the rest when next needed; the pending
+//!   proposals (MCMC and MAP) made on the old data are cancelled and the
+//!   next setting chosen again; the running optimisation evaluation is
+//!   compared with the incumbent of the new model from its next breath.
+//!   An exploration evaluation marked invalid while exploring is left out
+//!   of the estimator tuning and the adaptive thresholds (after exploration
+//!   they stay as they were); a validation one is left out of the results
+//!   and the reductions.
+//!
+//! An invalid evaluation stays in the journal, the summary's count
+//! ([`Summary::invalid_evaluations`]) and the export, with its reason; it is
+//! no part of the model, the incumbent, the stopping rule's best so far,
+//! the recommendation or the OPT validation condition. Its setting is
+//! measured again at the next opportunity, before any override or proposal:
+//! the next exploration or optimisation evaluation, or (a validation
+//! condition) the next condition, as a normal evaluation chosen by
+//! [`Proposer::Remeasure`] with `remeasure_of` naming the invalid one. Each
+//! setting is re-measured at most `[quality] remeasure_invalid` times
+//! (default 1; 0: never); a re-measure that is marked invalid in turn counts
+//! against the same setting. Re-measures still queued when optimisation
+//! ends are dropped. Without a re-measure (the limit reached, or 0) the
+//! proposer may still choose the same setting as an ordinary proposal: for
+//! an evaluation invalidated while it ran the model's data did not change,
+//! so the next MAP proposal is usually that setting. The command is journaled as an event like every
+//! other, so a replay and `--resume` reach the same state.
+//!
+//! Since protocol 2 each evaluation's breaths are checked as a whole when
+//! it ends ([`quality`]): an implausible one raises
+//! [`AlarmKind::ImplausibleEvaluation`] naming it and why, for the
+//! operator to confirm; nothing is invalidated automatically.
+//!
 //! Every setting in a [`Action::SetDevice`] has passed the safety guard.
 //! Proposals come from the device-feasible set (the optimiser searches
 //! [`CheckedExperiment::search_space`] and each proposal is projected by
@@ -100,6 +142,8 @@
 //! `clock` the session clock ([`Admission`]); `measure` one breath through
 //! measure, decide and tell; `proposals` the next setting; `phases` the
 //! phase transitions and the summary; `operator` ticks and commands;
+//! `invalid` invalid evaluations and their re-measure; `quality` the
+//! plausibility check;
 //! `validation` the validation phase; `recommend` the final recommendation.
 //!
 //! # References
@@ -119,10 +163,12 @@ use crate::device::{DeviceCommand, ProfileParams};
 
 mod clock;
 mod events;
+mod invalid;
 mod measure;
 mod operator;
 mod phases;
 mod proposals;
+pub mod quality;
 mod reason_or_empty;
 mod recommend;
 mod records;
@@ -132,7 +178,9 @@ pub mod view;
 
 pub use clock::{Admission, MAX_CART_TIME_S, REANCHOR_BREATHS};
 use clock::{ClockClass, JumpRun};
-pub use events::{Action, Event, MapOutcome, OperatorCommand};
+pub use events::{
+    Action, Event, MAX_INVALID_REASON_CHARS, MapOutcome, OperatorCommand, check_invalid_reason,
+};
 pub use recommend::{Candidate, Recommendation, recommend};
 pub use records::{
     AlarmKind, AlarmRecord, CostInterval, CurrentEvaluation, DecisionRecord, EvaluationRecord,
@@ -164,7 +212,10 @@ pub enum Phase {
 /// a breath for an evaluation only if it was measured wholly after its
 /// setting was sent. An engine replays a journal with the protocol it was
 /// written with, so an older journal resumes and replays exactly.
-pub const PROTOCOL: u32 = 1;
+/// 2 adds the plausibility check at the end of every evaluation
+/// ([`AlarmKind::ImplausibleEvaluation`]); an older journal replays without
+/// it, so its alarms stay those it was run with.
+pub const PROTOCOL: u32 = 2;
 
 /// Seconds of session time after which a MAP proposal computed beside the
 /// loop that has not arrived raises [`AlarmKind::ProposalLate`] (once per
@@ -243,6 +294,18 @@ pub struct Engine {
     validation: Vec<ValidationResult>,
     summary: Option<Summary>,
     exploration_traces: Vec<ExplorationRow>,
+    /// The evaluation index of each exploration trace.
+    exploration_evals: Vec<usize>,
+    /// Settings of invalid evaluations to measure next: (setting, the
+    /// invalid evaluation).
+    remeasure: std::collections::VecDeque<(Vec<f64>, usize)>,
+    /// How many times each setting was queued for a re-measure.
+    remeasured: Vec<(Vec<f64>, usize)>,
+    /// (evaluation index, condition index) of each validation result.
+    validation_evals: Vec<(usize, usize)>,
+    /// For each entry of `validation_order`, the invalid evaluation it
+    /// measures again, if it is a re-measure.
+    validation_of: Vec<Option<usize>>,
 }
 
 type ExplorationRow = (Vec<(f64, f64)>, Vec<Estimate>, Option<Estimate>);
@@ -324,6 +387,11 @@ impl Engine {
             validation: Vec::new(),
             summary: None,
             exploration_traces: Vec::new(),
+            exploration_evals: Vec::new(),
+            remeasure: std::collections::VecDeque::new(),
+            remeasured: Vec::new(),
+            validation_evals: Vec::new(),
+            validation_of: Vec::new(),
         })
     }
 
@@ -495,6 +563,8 @@ impl Engine {
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_invalid;
 
 #[cfg(test)]
 mod rule_view_tests {

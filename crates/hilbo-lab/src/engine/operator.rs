@@ -97,6 +97,7 @@ impl Engine {
         c.held = None;
         c.start_s = self.time_s;
         c.powers.clear();
+        c.gases.clear();
         c.estimates.clear();
         c.statistics.clear();
         let command = match c
@@ -137,6 +138,9 @@ impl Engine {
                 }
             }
             OperatorCommand::Stop => self.finish_session(out),
+            OperatorCommand::Invalidate { evaluation, reason } => {
+                self.on_invalidate(*evaluation, reason, out)
+            }
             OperatorCommand::Override { setting } => {
                 if guard_ok(&self.config, setting) {
                     self.override_setting = Some(setting.clone());

@@ -83,6 +83,8 @@ impl Engine {
             statistics: Vec::new(),
             held,
             condition: None,
+            remeasure_of: None,
+            gases: Vec::new(),
         });
     }
 
@@ -95,6 +97,9 @@ impl Engine {
     }
 
     pub(super) fn start_exploration_point(&mut self, out: &mut Vec<Action>) {
+        if let Some((x, of)) = self.remeasure.pop_front() {
+            return self.begin_remeasure(Phase::Exploration, x, of, out);
+        }
         let i = self.exploration_next;
         let Some(x) = self.config.exploration().get(i).cloned() else {
             return self.end_exploration(out);
@@ -124,6 +129,25 @@ impl Engine {
         self.choose_next(out);
         if self.config.break_s() <= 0.0 {
             self.start_optimisation(out);
+        }
+    }
+
+    /// Measure `x` again, for the invalid evaluation `of`.
+    pub(super) fn begin_remeasure(
+        &mut self,
+        phase: Phase,
+        x: Vec<f64>,
+        of: usize,
+        out: &mut Vec<Action>,
+    ) {
+        out.push(Action::ProposalMade {
+            source: Proposer::Remeasure,
+            setting: x.clone(),
+            data_age: 0,
+        });
+        self.begin(phase, Some(x), Proposer::Remeasure, out);
+        if let Some(c) = self.current.as_mut() {
+            c.remeasure_of = Some(of);
         }
     }
 
@@ -186,6 +210,13 @@ impl Engine {
     }
 
     pub(super) fn start_optimisation_evaluation(&mut self, out: &mut Vec<Action>) {
+        if let Some((x, of)) = self.remeasure.pop_front() {
+            // A re-measure comes before the override and the proposal,
+            // which stay for the evaluation after it.
+            self.incumbent = self.optimizer.incumbent().ok();
+            self.begin_remeasure(Phase::Optimisation, x, of, out);
+            return self.start_background_job(out);
+        }
         if self.map_job.is_some() && self.override_setting.is_none() {
             // Waiting for the MAP proposal: it starts the evaluation.
             return;
@@ -205,6 +236,12 @@ impl Engine {
         };
         self.incumbent = self.optimizer.incumbent().ok();
         self.begin(Phase::Optimisation, Some(x), proposer, out);
+        self.start_background_job(out);
+    }
+
+    /// Ask for the fully Bayesian proposal of the evaluation just begun
+    /// (with `mcmc = true`).
+    fn start_background_job(&mut self, out: &mut Vec<Action>) {
         if self.config.mcmc() {
             self.job += 1;
             self.pending_job = Some(self.job);
@@ -239,12 +276,14 @@ impl Engine {
             out.push(Action::CancelBackgroundProposal { job });
         }
         self.next = None;
+        self.remeasure.clear();
         if self.config.validation().is_empty() {
             return self.finish_session(out);
         }
         let mut order: Vec<usize> = (0..self.config.validation().len()).collect();
         let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed() ^ 0x5641_4c49);
         order.shuffle(&mut rng);
+        self.validation_of = vec![None; order.len()];
         self.validation_order = order;
         self.validation_next = 0;
         self.set_phase(Phase::Validation, out);
@@ -324,6 +363,11 @@ impl Engine {
             breaths_rejected: report.rejected_total() + self.clock_rejected,
             malformed: self.malformed,
             alarms: self.alarms.len(),
+            invalid_evaluations: self
+                .evaluations
+                .iter()
+                .filter(|e| e.invalid.is_some())
+                .count(),
             validation: self.validation.clone(),
             validation_reductions: validation_reductions(&self.validation),
             recommendation,

@@ -82,7 +82,11 @@ pub fn recommend(
     spec: &RecommendationSpec,
     unit: &str,
 ) -> Option<Recommendation> {
-    let told: Vec<&EvaluationRecord> = evaluations.iter().filter(|e| e.told).collect();
+    // The optimiser holds the told evaluations not marked invalid.
+    let told: Vec<&EvaluationRecord> = evaluations
+        .iter()
+        .filter(|e| e.told && e.invalid.is_none())
+        .collect();
     let observed: Vec<Vec<f64>> = optimizer
         .observations()
         .iter()
@@ -215,6 +219,8 @@ mod tests {
             statistic: None,
             reason: hilbo_core::stopping::StopReason::ThresholdCrossed,
             told: true,
+            invalid: None,
+            remeasure_of: None,
         }
     }
 

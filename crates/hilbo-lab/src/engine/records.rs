@@ -27,6 +27,9 @@ pub enum Proposer {
     Operator,
     /// A fallback (the incumbent) when no proposal could be computed.
     Fallback,
+    /// The setting of an evaluation the operator marked invalid, measured
+    /// again (the evaluation's `remeasure_of` names which).
+    Remeasure,
 }
 
 /// Alarm kinds.
@@ -60,6 +63,14 @@ pub enum AlarmKind {
     /// The breath source changed under the session (see
     /// [`Event::SourceChanged`](super::Event::SourceChanged)); breaths go on.
     SourceChanged,
+    /// A finished evaluation's breaths look implausible as a whole (a
+    /// sudden shift of the respiratory exchange ratio, a long gap between
+    /// breaths; see `[quality]`): the operator may confirm it by marking the
+    /// evaluation invalid. Nothing is invalidated automatically.
+    ImplausibleEvaluation,
+    /// An operator's invalidation was refused (no such evaluation, already
+    /// invalid, no reason given); nothing changed.
+    InvalidateRefused,
 }
 
 impl AlarmKind {
@@ -76,6 +87,8 @@ impl AlarmKind {
             AlarmKind::SettingRefused => "setting_refused",
             AlarmKind::ProposalLate => "proposal_late",
             AlarmKind::SourceChanged => "source_changed",
+            AlarmKind::ImplausibleEvaluation => "implausible_evaluation",
+            AlarmKind::InvalidateRefused => "invalidate_refused",
         }
     }
 }
@@ -138,8 +151,19 @@ pub struct EvaluationRecord {
     /// Why it ended (written `threshold`, `max_breaths`, `max_seconds`,
     /// `rule_error`, `skipped`, `budget`, `stopped`, `duration`).
     pub reason: StopReason,
-    /// Whether it was told to the optimiser.
+    /// Whether it was told to the optimiser (an evaluation marked invalid
+    /// afterwards keeps `true`, but its observation was taken out of the
+    /// model again).
     pub told: bool,
+    /// Why the operator marked it invalid (`None`: valid). An invalid
+    /// evaluation is kept in the journal and the export but is no part of
+    /// the model, the incumbent, the recommendation or the validation.
+    /// Journals written before the field existed read as valid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub invalid: Option<String>,
+    /// The evaluation this one measures again ([`Proposer::Remeasure`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub remeasure_of: Option<usize>,
 }
 
 /// A cost with a 95 % interval.
@@ -206,6 +230,11 @@ pub struct Summary {
     pub malformed: usize,
     /// Alarms raised.
     pub alarms: usize,
+    /// Evaluations marked invalid by the operator (counted in
+    /// `evaluations`, `optimisation_evaluations` and `optimisation_breaths`,
+    /// which count time spent; no part of the model).
+    #[serde(default)]
+    pub invalid_evaluations: usize,
     /// Validation results in the measured order (empty without a
     /// validation phase).
     pub validation: Vec<ValidationResult>,
@@ -242,6 +271,13 @@ pub struct CurrentEvaluation {
     pub held: Option<String>,
     /// Validation condition index, in validation.
     pub condition: Option<usize>,
+    /// The evaluation this one measures again ([`Proposer::Remeasure`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub remeasure_of: Option<usize>,
+    /// `(time_s, vo2, vco2)` of the breaths behind `powers`, for the
+    /// plausibility check at the end (not serialised).
+    #[serde(skip)]
+    pub gases: Vec<(f64, f64, f64)>,
 }
 
 /// Everything the dashboard shows.

@@ -168,6 +168,11 @@ impl Engine {
         let Some(&ci) = self.validation_order.get(self.validation_next) else {
             return self.finish_session(out);
         };
+        let of = self
+            .validation_of
+            .get(self.validation_next)
+            .copied()
+            .flatten();
         self.validation_next += 1;
         let setting = match &self.config.validation()[ci] {
             Condition::Best => match self.recommendation() {
@@ -185,9 +190,14 @@ impl Engine {
             Condition::Zero => None,
             Condition::Fixed(x) => Some(x.clone()),
         };
-        self.begin(Phase::Validation, setting, Proposer::Operator, out);
+        let proposer = match of {
+            Some(_) => Proposer::Remeasure,
+            None => Proposer::Operator,
+        };
+        self.begin(Phase::Validation, setting, proposer, out);
         if let Some(c) = self.current.as_mut() {
             c.condition = Some(ci);
+            c.remeasure_of = of;
         }
     }
 }

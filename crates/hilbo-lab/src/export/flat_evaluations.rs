@@ -22,6 +22,10 @@ struct Flat {
     statistic: Option<f64>,
     reason: StopReason,
     told: bool,
+    #[serde(default)]
+    invalid: Option<String>,
+    #[serde(default)]
+    remeasure_of: Option<usize>,
 }
 
 pub(super) fn serialize<S: Serializer>(
@@ -41,6 +45,8 @@ pub(super) fn serialize<S: Serializer>(
         statistic: e.statistic,
         reason: e.reason,
         told: e.told,
+        invalid: e.invalid.clone(),
+        remeasure_of: e.remeasure_of,
     }))
 }
 
@@ -71,6 +77,8 @@ pub(super) fn deserialize<'de, D: Deserializer<'de>>(
                 statistic: f.statistic,
                 reason: f.reason,
                 told: f.told,
+                invalid: f.invalid,
+                remeasure_of: f.remeasure_of,
             })
         })
         .collect()

@@ -652,13 +652,14 @@ impl Effects<'_> {
                     "time_s": time_s.is_finite().then_some(*time_s),
                 }),
             })?,
-            Action::EvaluationFinished(e) => j.record_evaluation(&EvaluationRow {
-                event_seq: seq,
-                evaluation: e.index as u64,
-                start_s: e.start_s,
-                end_s: e.end_s,
-                payload: e,
-            })?,
+            Action::EvaluationFinished(e) | Action::EvaluationInvalidated(e) => j
+                .record_evaluation(&EvaluationRow {
+                    event_seq: seq,
+                    evaluation: e.index as u64,
+                    start_s: e.start_s,
+                    end_s: e.end_s,
+                    payload: e,
+                })?,
             Action::ProposalMade { source, .. } => j.record_proposal(&ProposalRow {
                 event_seq: seq,
                 session_time_s: t,
