@@ -47,6 +47,12 @@ pub fn print_session_summary(heading: &str, s: &Summary) {
         "  evaluations     {} ({} optimising; a fixed window would have completed {:.1}: {:.1} saved by stopping)",
         s.evaluations, s.optimisation_evaluations, s.fixed_window_evaluations, s.evaluations_saved
     );
+    if s.invalid_evaluations > 0 {
+        println!(
+            "  invalid         {} evaluation(s) marked invalid by the operator (kept in the journal, not in the model)",
+            s.invalid_evaluations
+        );
+    }
     println!(
         "  breaths         {} accepted, {} rejected, {} malformed lines; {} alarms",
         s.breaths_accepted, s.breaths_rejected, s.malformed, s.alarms

@@ -129,6 +129,19 @@ async fn wait_page(
     }
 }
 
+/// Click the element `css` finds, again if the page replaced it meanwhile.
+async fn click_css(c: &fantoccini::Client, css: &str) {
+    for _ in 0..20 {
+        if let Ok(e) = c.find(Locator::Css(css)).await {
+            if e.click().await.is_ok() {
+                return;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    panic!("cannot click {css}");
+}
+
 fn number(s: &str) -> u64 {
     s.split_whitespace()
         .next()
@@ -331,6 +344,43 @@ fn the_dashboard_in_a_real_browser() {
         c.find(Locator::Id("btn-resume")).await.unwrap().click().await.unwrap();
         wait_page(&c, "the resume", async |c| body_attr(c, "paused").await == "false").await;
         assert!(held <= 14);
+        // Mark the current evaluation invalid: without a reason the page
+        // refuses; with one, the evaluation ends invalid and its setting is
+        // measured again at once.
+        wait_page(&c, "an evaluation under way", async |c| {
+            !body_attr(c, "current").await.is_empty()
+        })
+        .await;
+        c.find(Locator::Id("btn-invalidate")).await.unwrap().click().await.unwrap();
+        wait_page(&c, "the missing reason", async |c| {
+            text(c, "message").await.contains("reason is required")
+        })
+        .await;
+        c.find(Locator::Id("invalid-reason"))
+            .await
+            .unwrap()
+            .send_keys("mask leak")
+            .await
+            .unwrap();
+        c.find(Locator::Id("btn-invalidate")).await.unwrap().click().await.unwrap();
+        wait_page(&c, "the invalid evaluation and its re-measure", async |c| {
+            body_attr(c, "invalid").await == "1" && !body_attr(c, "remeasuring").await.is_empty()
+        })
+        .await;
+        let bad = body_attr(&c, "remeasuring").await;
+        let row = text(&c, &format!("eval-row-{bad}")).await;
+        assert!(row.contains("invalid: mask leak"), "{row}");
+        assert!(text(&c, "cur-title").await.contains(&format!("remeasure of #{bad}")));
+        // A finished evaluation, from its row of the table.
+        click_css(&c, "#eval-row-0 button.mark-invalid").await;
+        wait_page(&c, "the second invalid evaluation", async |c| {
+            body_attr(c, "invalid").await == "2"
+        })
+        .await;
+        let row = text(&c, "eval-row-0").await;
+        assert!(row.contains("invalid: mask leak"), "{row}");
+        // The table is below the sticky header's controls: back to the top.
+        c.execute("window.scrollTo(0, 0)", vec![]).await.unwrap();
         // Stop (confirmed in a dialog); the page shows the end.
         c.find(Locator::Id("btn-stop")).await.unwrap().click().await.unwrap();
         c.accept_alert().await.unwrap();
@@ -376,7 +426,12 @@ fn check_journal(path: &Path) {
         })
         .collect();
     let names: Vec<&str> = commands.iter().map(|c| c.1.as_str()).collect();
-    assert_eq!(names, ["pause", "resume", "stop"], "{commands:?}");
+    assert_eq!(
+        names,
+        ["pause", "resume", "invalidate", "invalidate", "stop"],
+        "{commands:?}"
+    );
+    check_invalid(&j);
     let devices = j.device_commands::<serde_json::Value>().unwrap();
     let after = |seq: u64| {
         devices
@@ -392,8 +447,36 @@ fn check_journal(path: &Path) {
     let resumed = after(commands[1].0).expect("resume sends the setting again");
     assert!(resumed.get("assist").is_some(), "{resumed}");
     assert_eq!(
-        after(commands[2].0),
+        after(commands[4].0),
         Some(serde_json::json!("zero_assistance")),
         "the stop zeroes the device"
     );
+}
+
+/// The page's invalidations in the journal: the current evaluation ended
+/// invalid and a re-measure of its setting followed at once; evaluation 0
+/// was marked afterwards; the summary counts both.
+fn check_invalid(j: &hilbo_lab::journal::Journal) {
+    use hilbo_lab::engine::{EvaluationRecord, Proposer};
+    let evals = hilbo_lab::export::final_records(
+        j.evaluations::<EvaluationRecord>()
+            .unwrap()
+            .into_iter()
+            .map(|r| r.payload),
+    );
+    let invalid: Vec<&EvaluationRecord> = evals.iter().filter(|e| e.invalid.is_some()).collect();
+    assert_eq!(invalid.len(), 2, "{invalid:?}");
+    assert_eq!(invalid[0].index, 0);
+    let current = invalid[1];
+    assert_eq!(current.invalid.as_deref(), Some("mask leak"));
+    assert_eq!(current.reason.as_str(), "skipped");
+    let next = evals
+        .iter()
+        .find(|e| e.index == current.index + 1)
+        .expect("the re-measure finished (at the latest by the stop)");
+    assert_eq!(next.proposer, Proposer::Remeasure);
+    assert_eq!(next.remeasure_of, Some(current.index));
+    assert_eq!(next.setting, current.setting);
+    let summary: serde_json::Value = j.session_summary().unwrap().expect("a summary");
+    assert_eq!(summary["invalid_evaluations"], 2);
 }

@@ -93,6 +93,12 @@ fn print_table(x: &SessionExport) {
             if e.told { "yes" } else { "no" },
             fmt_setting(&e.setting)
         );
+        if let Some(why) = &e.invalid {
+            println!("      invalid: {why}");
+        }
+        if let Some(of) = e.remeasure_of {
+            println!("      re-measure of #{of}");
+        }
     }
     if let Some(c) = &x.in_progress {
         let last = c.estimates.last();

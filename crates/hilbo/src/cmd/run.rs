@@ -144,6 +144,17 @@ fn progress(engine: &Engine, event: &Event, actions: &[Action]) {
                     e.reason,
                     snap.budget_left_s / 60.0
                 );
+                if let Some(why) = &e.invalid {
+                    println!("            #{} is invalid: {why}", e.index);
+                }
+            }
+            Action::EvaluationInvalidated(e) => {
+                println!(
+                    "[{:>7.1} min] #{} marked invalid: {}",
+                    engine.snapshot().time_s / 60.0,
+                    e.index,
+                    e.invalid.as_deref().unwrap_or_default()
+                );
             }
             Action::Alarm(al) => {
                 println!(
