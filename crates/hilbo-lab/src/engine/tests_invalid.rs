@@ -422,3 +422,52 @@ fn an_invalid_exploration_point_is_measured_again_while_exploring() {
         .count();
     assert_eq!(expl, 4);
 }
+
+#[test]
+fn an_invalid_validation_condition_is_measured_again_and_left_out_of_the_results() {
+    use crate::config::{ConditionSpec, ValidationSpec};
+    let config = ExperimentConfig {
+        budget_min: 2.0,
+        validation: Some(ValidationSpec {
+            conditions: vec![
+                ConditionSpec::Named("best".into()),
+                ConditionSpec::Named("zero".into()),
+            ],
+            duration_s: 30.0,
+        }),
+        ..small(1)
+    };
+    let mut sent = false;
+    let (mut engine, _, actions) = drive(config, false, |e| {
+        let c = e.snapshot().current?;
+        if sent || c.phase != Phase::Validation || c.estimates.len() < 2 {
+            return None;
+        }
+        sent = true;
+        Some(invalidate(None, "held the rails"))
+    });
+    let evals: Vec<EvaluationRecord> = finished(&actions)
+        .into_iter()
+        .filter(|e| e.phase == Phase::Validation)
+        .collect();
+    assert_eq!(evals.len(), 3, "{evals:?}");
+    assert_eq!(evals[0].invalid.as_deref(), Some("held the rails"));
+    assert_eq!(evals[1].proposer, Proposer::Remeasure);
+    assert_eq!(evals[1].remeasure_of, Some(evals[0].index));
+    assert_eq!(evals[1].setting, evals[0].setting, "the same condition");
+    assert!(evals[1].invalid.is_none() && evals[2].invalid.is_none());
+    let s = engine.summary_so_far();
+    assert_eq!(s.invalid_evaluations, 1);
+    assert_eq!(s.validation.len(), 2, "one result per condition");
+    let mut labels: Vec<&str> = s.validation.iter().map(|v| v.label.as_str()).collect();
+    labels.sort_unstable();
+    assert_eq!(labels, ["OFF", "OPT"]);
+    // The re-measure's result is the one kept, in the order it was measured.
+    assert!(
+        s.validation
+            .iter()
+            .any(|v| v.start_s.to_bits() == evals[1].start_s.to_bits())
+    );
+    assert!(s.validation.iter().all(|v| v.start_s != evals[0].start_s));
+    assert_eq!(s.validation_reductions.len(), 1, "OPT vs OFF");
+}
