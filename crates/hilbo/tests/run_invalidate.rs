@@ -161,7 +161,7 @@ fn invalidations_survive_kill_and_resume_and_replay_exactly() {
     assert_eq!(summary["invalid_evaluations"], 2, "{summary}");
 
     // The journal: two commands, two invalid evaluations, two re-measures.
-    let j = Journal::open_read_only(&dir.path().join("k.sqlite")).unwrap();
+    let j = Journal::open_read_only(dir.path().join("k.sqlite")).unwrap();
     let commands: Vec<serde_json::Value> = j
         .events::<serde_json::Value>()
         .unwrap()

@@ -471,3 +471,40 @@ fn an_invalid_validation_condition_is_measured_again_and_left_out_of_the_results
     assert!(s.validation.iter().all(|v| v.start_s != evals[0].start_s));
     assert_eq!(s.validation_reductions.len(), 1, "OPT vs OFF");
 }
+
+#[test]
+fn an_implausible_evaluation_raises_an_alarm_since_protocol_2_only() {
+    // Exploration evaluation 0 with a leak at its 6th breath (RER 0.85 ->
+    // 1.3 for one breath); nothing else changes.
+    let run = |protocol: u32| {
+        let mut engine = Engine::new(small(1).check().unwrap()).unwrap();
+        let mut actions = engine.handle(&Event::Start {
+            time_s: 0.0,
+            protocol,
+            map_beside: false,
+        });
+        for k in 1..=14 {
+            let rer = if k == 6 { 1.3 } else { 0.85 };
+            actions.extend(engine.handle(&Event::Breath {
+                time_s: 2.5 * k as f64,
+                vo2_ml_min: 1000.0,
+                vco2_ml_min: 1000.0 * rer,
+            }));
+        }
+        actions
+    };
+    let now = run(PROTOCOL);
+    assert_eq!(finished(&now).len(), 1, "evaluation 0 ended");
+    assert!(finished(&now)[0].invalid.is_none(), "not invalidated");
+    let flagged = alarms(&now, AlarmKind::ImplausibleEvaluation);
+    assert_eq!(flagged.len(), 1, "{flagged:?}");
+    assert!(
+        flagged[0].starts_with("evaluation 0 looks implausible")
+            && flagged[0].contains("RER changed by 0.45"),
+        "{}",
+        flagged[0]
+    );
+    let before = run(1);
+    assert!(alarms(&before, AlarmKind::ImplausibleEvaluation).is_empty());
+    assert_eq!(finished(&before), finished(&now), "the same evaluation");
+}
