@@ -7,7 +7,8 @@ use hilbo_core::stopping::StopReason;
 
 use super::*;
 use crate::config::{ExperimentConfig, ExplorationSpec, QualitySpec};
-use crate::virtual_source::{VirtualBreaths, VirtualConfig};
+use hilbo_core::estimate::BreathStream;
+use hilbo_sim::breaths::{VirtualBreaths, VirtualConfig};
 
 fn small(remeasure: usize) -> ExperimentConfig {
     ExperimentConfig {
@@ -61,7 +62,7 @@ fn drive(
         let acts = engine.handle(&events[i]);
         for a in &acts {
             if let Action::SetDevice { command } = a {
-                stream.set_device(engine.now_s(), command);
+                stream.set_setting(engine.now_s(), command.setting().as_deref());
             }
             if let Action::RequestMapProposal { job, state } = a {
                 let outcome = MapOutcome::compute(state.clone());
