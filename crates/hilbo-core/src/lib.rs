@@ -13,6 +13,7 @@
 //!   tuning, synthetic breaths);
 //! - [`Estimate`]: a Gaussian belief `N(mean, variance)` about a cost, the
 //!   currency passed between estimators, stopping rules and the optimiser;
+//! - [`cmaes`]: an ask/tell CMA-ES in the unit cube (the comparator protocol);
 //! - [`stopping`]: stopping rules (fixed window, sigma-offset, Gittins index,
 //!   adaptive thresholds) and the Gittins index by calibration.
 //!
@@ -23,6 +24,7 @@
 
 pub mod acquisition;
 pub mod anytime;
+pub mod cmaes;
 pub mod design;
 pub mod estimate;
 pub mod fit;
