@@ -57,6 +57,11 @@ use hilbo_core::stopping::{
 
 use crate::device::{DEFAULT_MAX_PEAK_FORCE_N, GuardError, SafetyGuard, default_space};
 
+mod optimiser;
+pub use optimiser::{
+    CmaesProtocol, DEFAULT_INITIAL_STEP, DEFAULT_MEASUREMENT_S, OptimiserKind, OptimiserSpec,
+};
+
 /// The largest `mcmc_samples` (hyperparameter samples of the MCMC chain).
 pub const MAX_MCMC_SAMPLES: usize = 256;
 
@@ -401,6 +406,10 @@ pub struct ExperimentConfig {
     /// none).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub prior: Option<crate::prior::PriorSpec>,
+    /// The optimiser (`[optimiser]`: `kind = "gp"`, the default, or
+    /// `"cmaes"`, the CMA-ES protocol; see [`OptimiserSpec`]).
+    #[serde(skip_serializing_if = "OptimiserSpec::is_default")]
+    pub optimiser: OptimiserSpec,
 }
 
 impl Default for ExperimentConfig {
@@ -431,6 +440,7 @@ impl Default for ExperimentConfig {
             recommendation: RecommendationSpec::default(),
             model: ModelOptions::default(),
             prior: None,
+            optimiser: OptimiserSpec::default(),
         }
     }
 }
@@ -460,6 +470,7 @@ pub struct CheckedExperiment {
     validation: Vec<Condition>,
     validation_duration_s: f64,
     optimizer: OptimizerParams,
+    cmaes: Option<CmaesProtocol>,
     mcmc_chain: McmcConfig,
     prior: Option<hilbo_core::transfer::PopulationPrior>,
 }
@@ -581,7 +592,13 @@ impl ExperimentConfig {
         }
         let n = self.max_breaths;
         let m = self.min_breaths;
-        let rule_config = match self.stopping.rule {
+        let cmaes = optimiser::check(&self, guard.search_space().dim())?;
+        let rule_kind = if cmaes.is_some() {
+            RuleKind::Fixed
+        } else {
+            self.stopping.rule
+        };
+        let rule_config = match rule_kind {
             RuleKind::Fixed => RuleConfig::Fixed(FixedConfig {
                 max_measurements: n,
             }),
@@ -754,6 +771,7 @@ impl ExperimentConfig {
             validation,
             validation_duration_s,
             optimizer,
+            cmaes,
             mcmc_chain,
             prior,
         })
@@ -946,6 +964,11 @@ impl CheckedExperiment {
     /// The optimiser's settings (seed and `[model]`), checked.
     pub fn optimizer_params(&self) -> &OptimizerParams {
         &self.optimizer
+    }
+    /// The CMA-ES protocol, when `[optimiser] kind = "cmaes"` (`None`: the
+    /// GP proposes the settings).
+    pub fn cmaes(&self) -> Option<&CmaesProtocol> {
+        self.cmaes.as_ref()
     }
     /// The prior from earlier subjects, if any.
     pub fn prior(&self) -> Option<&hilbo_core::transfer::PopulationPrior> {

@@ -45,6 +45,10 @@
 //! through the same path, so they equal the journaled stops (a check of the
 //! path itself).
 //!
+//! A CMA-ES session (`[optimiser] kind = "cmaes"`) measures fixed windows
+//! with the least-squares estimate: its replay checks the reproduction
+//! only (no evaluation rows), and a what-if with another rule is refused.
+//!
 //! # References
 //! - C. Liu (2018), thesis, eq 2.1-2.5 (estimator), 3.4-3.9 (rules),
 //!   Algorithm 2 (adaptive thresholds), Chapter 4 (the session).
@@ -59,7 +63,7 @@ use hilbo_core::stopping::{
     CheckedRuleConfig, GittinsCache, RuleKind, StopReason, StoppingError, StoppingRule, Verdict,
 };
 
-use crate::config::{ConfigError, ExperimentConfig, StoppingSpec};
+use crate::config::{ConfigError, ExperimentConfig, OptimiserKind, StoppingSpec};
 use crate::engine::{Action, DecisionRecord, Engine, EngineError, Event, Phase};
 use crate::journal::{Journal, JournalError};
 use crate::journal_replay::{self, JournalReplayError, ReplayObserver, replay_events};
@@ -484,6 +488,16 @@ pub fn replay_journal(
         let c = config.clone().check()?;
         rule_name(c.rule())
     };
+    // A CMA-ES session measures fixed windows with the least-squares fit:
+    // its replay checks the reproduction only, and a what-if is refused.
+    let cmaes = config.optimiser.kind == OptimiserKind::Cmaes;
+    if cmaes && what_if.is_some() {
+        return Err(ReplayError::Config(ConfigError::Field {
+            field: "optimiser.kind".into(),
+            value: "\"cmaes\"".into(),
+            allowed: "\"gp\" for a what-if with another stopping rule (a CMA-ES session measures fixed windows)".into(),
+        }));
+    }
     let (rule_config, estimator) = match what_if {
         Some(w) => what_if_rule(&config, w, &events)?,
         None => (session.rule.clone(), session.estimator.clone()),
@@ -505,7 +519,12 @@ pub fn replay_journal(
         what_if_breaths: 0,
     };
     let n_max = rule_config.max_measurements();
-    for m in &session.evaluations {
+    let replayed = if cmaes {
+        &[][..]
+    } else {
+        &session.evaluations[..]
+    };
+    for m in replayed {
         let Some(end) = m.end.clone() else {
             continue; // still running at the journal's end
         };

@@ -82,8 +82,14 @@ impl Engine {
         }
         let power = self.config.energy().power(vo2, vco2);
         let elapsed = (time_s - cur.start_s).max(0.0);
-        let estimate = match self.ukf.update(elapsed, power) {
-            Ok(e) => e,
+        let updated = match self.cmaes.as_mut() {
+            Some(c) => c.update(elapsed, power),
+            None => self.ukf.update(elapsed, power).map(Some),
+        };
+        let estimate = match updated {
+            Ok(Some(e)) => e,
+            // The least-squares fit needs three breaths.
+            Ok(None) => return,
             Err(e) => {
                 self.alarm(
                     AlarmKind::EstimatorFailed,
@@ -97,8 +103,12 @@ impl Engine {
         let index = cur.index;
         let phase = self.phase;
         let max_s = self.config.max_seconds();
-        let (statistic, threshold, stop) = match phase {
-            Phase::Optimisation => {
+        let cmaes_window = self.cmaes.as_ref().map(|c| c.measurement_s());
+        let (statistic, threshold, stop) = match (phase, cmaes_window) {
+            (Phase::Optimisation, Some(d)) => {
+                (elapsed, d, (elapsed >= d).then_some(StopReason::Duration))
+            }
+            (Phase::Optimisation, None) => {
                 let incumbent = self.incumbent.as_ref().map(|i| i.estimate);
                 match incumbent {
                     Some(inc) => match self.rule.decide(step, &estimate, &inc) {
@@ -124,7 +134,7 @@ impl Engine {
                     }
                 }
             }
-            Phase::Validation => {
+            (Phase::Validation, _) => {
                 let d = self.config.validation_duration_s();
                 (elapsed, d, (elapsed >= d).then_some(StopReason::Duration))
             }
@@ -138,7 +148,8 @@ impl Engine {
             }
         };
         let stop = stop.or_else(|| {
-            (phase != Phase::Validation && elapsed >= max_s).then_some(StopReason::MaximumDuration)
+            (phase != Phase::Validation && cmaes_window.is_none() && elapsed >= max_s)
+                .then_some(StopReason::MaximumDuration)
         });
         if let Some(c) = self.current.as_mut() {
             c.powers.push((elapsed, power));
@@ -187,6 +198,9 @@ impl Engine {
                 }
             }
             self.previous = Some(e);
+        }
+        if cur.phase == Phase::Optimisation {
+            self.cmaes_report(cur.proposer, reason, cur.setting.as_deref(), estimate, out);
         }
         if cur.phase == Phase::Exploration {
             self.exploration_traces

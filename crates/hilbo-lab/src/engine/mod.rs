@@ -118,6 +118,7 @@ use crate::config::CheckedExperiment;
 use crate::device::{DeviceCommand, ProfileParams};
 
 mod clock;
+mod cmaes;
 mod events;
 mod measure;
 mod operator;
@@ -243,6 +244,8 @@ pub struct Engine {
     validation: Vec<ValidationResult>,
     summary: Option<Summary>,
     exploration_traces: Vec<ExplorationRow>,
+    /// The CMA-ES protocol's state (`[optimiser] kind = "cmaes"`).
+    cmaes: Option<cmaes::CmaesRun>,
 }
 
 type ExplorationRow = (Vec<(f64, f64)>, Vec<Estimate>, Option<Estimate>);
@@ -283,6 +286,17 @@ impl Engine {
         let params = config.optimizer_params().clone();
         let mut optimizer = Optimizer::new(config.search_space().clone(), params.check()?);
         optimizer.set_prior(config.prior().cloned())?;
+        let cmaes = config
+            .cmaes()
+            .map(cmaes::CmaesRun::new)
+            .transpose()
+            .map_err(|e| {
+                EngineError::Model(crate::config::ConfigError::Field {
+                    field: "optimiser".into(),
+                    value: "cmaes".into(),
+                    allowed: e.to_string(),
+                })
+            })?;
         Ok(Self {
             config,
             cache,
@@ -324,6 +338,7 @@ impl Engine {
             validation: Vec::new(),
             summary: None,
             exploration_traces: Vec::new(),
+            cmaes,
         })
     }
 
@@ -346,6 +361,12 @@ impl Engine {
     /// Whether the engine waits for a [`Event::DeviceAck`] after a fault.
     pub fn wants_device_ack(&self) -> bool {
         self.device_fault
+    }
+
+    /// CMA-ES generations told so far (`None` unless `[optimiser] kind =
+    /// "cmaes"`).
+    pub fn cmaes_generations(&self) -> Option<usize> {
+        self.cmaes.as_ref().map(|c| c.generation())
     }
 
     /// The summary, once the session is done.
@@ -401,8 +422,13 @@ impl Engine {
                     self.map_beside = *map_beside && !self.inline_only;
                     self.time_s = *time_s;
                     self.last_breath_s = *time_s;
-                    self.set_phase(Phase::Exploration, &mut out);
-                    self.start_exploration_point(&mut out);
+                    if self.cmaes.is_some() {
+                        // CMA-ES: the first generation is the exploration.
+                        self.start_optimisation(&mut out);
+                    } else {
+                        self.set_phase(Phase::Exploration, &mut out);
+                        self.start_exploration_point(&mut out);
+                    }
                 }
             }
             Event::Breath {

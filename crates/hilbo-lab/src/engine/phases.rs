@@ -88,6 +88,9 @@ impl Engine {
 
     pub(super) fn reset_measurement(&mut self) {
         self.rule.start_evaluation();
+        if let Some(c) = self.cmaes.as_mut() {
+            c.reset();
+        }
         match self.previous {
             Some(p) => self.ukf.reset_from(p),
             None => self.ukf.reset(),
@@ -203,7 +206,9 @@ impl Engine {
                 }
             },
         };
-        self.incumbent = self.optimizer.incumbent().ok();
+        if self.cmaes.is_none() {
+            self.incumbent = self.optimizer.incumbent().ok();
+        }
         self.begin(Phase::Optimisation, Some(x), proposer, out);
         if self.config.mcmc() {
             self.job += 1;
@@ -280,8 +285,29 @@ impl Engine {
         )
     }
 
+    /// The recommended setting: the CMA-ES mean, or the chosen candidate
+    /// of the recommendation rule.
+    pub(super) fn best_setting(&mut self) -> Option<Vec<f64>> {
+        if self.cmaes.is_some() {
+            return self.cmaes_best();
+        }
+        self.recommendation().map(|r| r.chosen.setting)
+    }
+
     pub(super) fn build_summary(&mut self) -> Summary {
-        let recommendation = self.recommendation();
+        let (recommendation, best_setting, best_cost) = if self.cmaes.is_some() {
+            let x = self.cmaes_best();
+            let cost = x
+                .as_ref()
+                .and_then(|x| self.optimizer.predict(x).ok())
+                .map(CostInterval::from);
+            (None, x, cost)
+        } else {
+            let r = self.recommendation();
+            let x = r.as_ref().map(|r| r.chosen.setting.clone());
+            let cost = r.as_ref().map(|r| r.chosen.posterior);
+            (r, x, cost)
+        };
         let baseline_setting = self
             .config
             .baseline()
@@ -290,7 +316,6 @@ impl Engine {
         let baseline_cost = baseline_setting
             .as_ref()
             .and_then(|x| self.optimizer.predict(x).ok());
-        let best_cost = recommendation.as_ref().map(|r| r.chosen.posterior);
         let reduction_pct = match (best_cost, baseline_cost) {
             (Some(b), Some(a)) if a.mean() > 0.0 => Some(100.0 * (1.0 - b.mean / a.mean())),
             _ => None,
@@ -304,7 +329,7 @@ impl Engine {
         let fixed = optimisation_breaths as f64 / self.config.max_breaths() as f64;
         let report = self.filter.report();
         Summary {
-            best_setting: recommendation.as_ref().map(|r| r.chosen.setting.clone()),
+            best_setting,
             best_cost,
             baseline_setting,
             baseline_cost: baseline_cost.map(CostInterval::from),

@@ -11,6 +11,9 @@ impl Engine {
     /// Choose the next setting: the background proposal if it arrived and is
     /// usable, else MAP, else the incumbent.
     pub(super) fn choose_next(&mut self, out: &mut Vec<Action>) {
+        if self.cmaes.is_some() {
+            return self.cmaes_next(out);
+        }
         let n_obs = self.optimizer.observations().len();
         if let Some(job) = self.pending_job.take() {
             if let Some(mut p) = self.background.take() {

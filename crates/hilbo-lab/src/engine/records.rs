@@ -27,6 +27,8 @@ pub enum Proposer {
     Operator,
     /// A fallback (the incumbent) when no proposal could be computed.
     Fallback,
+    /// The CMA-ES protocol's candidate (`[optimiser] kind = "cmaes"`).
+    Cmaes,
 }
 
 /// Alarm kinds.

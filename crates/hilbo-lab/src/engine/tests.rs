@@ -26,7 +26,7 @@ fn small() -> ExperimentConfig {
 }
 
 /// Drive an engine with the virtual subject; returns events and actions.
-fn drive(config: ExperimentConfig, faults: bool) -> (Engine, Vec<Event>, Vec<Action>) {
+pub(super) fn drive(config: ExperimentConfig, faults: bool) -> (Engine, Vec<Event>, Vec<Action>) {
     drive_with(config, faults, false)
 }
 
@@ -119,7 +119,7 @@ fn drive_with(
 
 /// What a session decided: each evaluation (setting, breaths, estimate,
 /// reason) and each proposal.
-fn decided(actions: &[Action]) -> Vec<String> {
+pub(super) fn decided(actions: &[Action]) -> Vec<String> {
     actions
         .iter()
         .filter(|a| {
@@ -259,7 +259,7 @@ fn while_a_map_proposal_is_awaited_breaths_are_not_attributed_and_a_late_one_ala
 }
 
 /// The evaluations `actions` finished, in order.
-fn finished_evaluations(actions: &[Action]) -> Vec<&EvaluationRecord> {
+pub(super) fn finished_evaluations(actions: &[Action]) -> Vec<&EvaluationRecord> {
     actions
         .iter()
         .filter_map(|a| match a {

@@ -170,8 +170,8 @@ impl Engine {
         };
         self.validation_next += 1;
         let setting = match &self.config.validation()[ci] {
-            Condition::Best => match self.recommendation() {
-                Some(r) if guard_ok(&self.config, &r.chosen.setting) => Some(r.chosen.setting),
+            Condition::Best => match self.best_setting() {
+                Some(x) if guard_ok(&self.config, &x) => Some(x),
                 _ => {
                     self.alarm(
                         AlarmKind::ProposalFailed,
