@@ -293,7 +293,15 @@ pub struct SimulationParams {
     /// [`ModelOptions::thesis`]).
     #[serde(default, skip_serializing_if = "ModelOptions::is_thesis")]
     pub model: ModelOptions,
+    /// Run the CMA-ES protocol instead of the GP and the rule (default
+    /// `None`; `cmaes` module below): fixed windows of `N`, generations
+    /// told at once, the CMA-ES mean as `x_t`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cmaes: Option<CmaesSimulation>,
 }
+
+mod cmaes;
+pub use cmaes::CmaesSimulation;
 
 pub use hilbo_core::optimizer::ModelOptions;
 
@@ -335,6 +343,7 @@ impl SimulationParams {
             restarts: SIMULATION_RESTARTS,
             fully_bayesian: false,
             model: ModelOptions::thesis(),
+            cmaes: None,
         }
     }
 
@@ -356,7 +365,8 @@ impl SimulationParams {
     /// `-e4` (exploration), `-n30` (`N`), `-b900` (budget), `-r5`
     /// (`refit_every`), `-w3` (window), `-ta0.25` (adaptive Gittins `T`),
     /// `-c512` (candidates), `-l4` (local searches), `-mcmc` (fully
-    /// Bayesian proposals), then [`ModelOptions::suffix`].
+    /// Bayesian proposals), then [`ModelOptions::suffix`], then
+    /// [`CmaesSimulation::suffix`] (`-cmaes`).
     pub fn variant(&self) -> String {
         let mut id = String::new();
         let d = SimulationParams::thesis(self.function, self.rule, self.threshold, self.pw);
@@ -388,6 +398,9 @@ impl SimulationParams {
             id.push_str("-mcmc");
         }
         id.push_str(&self.model.suffix());
+        if let Some(c) = &self.cmaes {
+            id.push_str(&c.suffix());
+        }
         id
     }
 
@@ -490,6 +503,9 @@ impl SimulationParams {
         })?;
         // Reject bad optimiser settings now rather than in the first trial.
         optimizer.clone().check()?;
+        if let Some(c) = &self.cmaes {
+            c.config(self.function.dim(), 0)?;
+        }
         Ok(SimulationConfig {
             params: self.clone(),
             rule,
@@ -707,6 +723,9 @@ pub fn run_trial(
     cache: &GittinsCache,
 ) -> Result<TrialResult, SimulationError> {
     let p = &config.params;
+    if let Some(c) = &p.cmaes {
+        return cmaes::run_cmaes_trial(config, c, trial, seed);
+    }
     let f = p.function;
     let moments = f.moments(MomentSource::Thesis);
     let sd = moments.std();
@@ -817,7 +836,7 @@ type Traces = Vec<Vec<f64>>;
 
 /// The filter's trace `(mu_t, sigma_t^2)`, `t = 1..N`, at every exploration
 /// point, from the first `E N` noise draws.
-fn exploration_traces(
+pub(crate) fn exploration_traces(
     config: &SimulationConfig,
     inputs: &TrialInputs,
     kf: &mut ScalarKalman,
