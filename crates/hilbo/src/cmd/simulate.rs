@@ -4,7 +4,7 @@
 //! `hilbo simulate --function F --rule fixed|offset|gittins --threshold T|adaptive
 //! --pw under|exact|over --trials N --seed S --out DIR [--json]
 //! [--max-measurements 45] [--exploration 8] [--budget B] [--refit-every K]
-//! [--dump-trials DIR]`.
+//! [--dump-trials DIR] [--optimiser gp|cmaes [--population L] [--initial-step S]]`.
 //!
 //! Writes `DIR/config.json` (the settings), `DIR/trial_NNNN.csv` (one row
 //! per measurement after exploration: `measurement,y,evaluation,step,end`)
@@ -23,8 +23,9 @@ use hilbo_core::prior::LengthscalePrior;
 use hilbo_core::stopping::{GittinsCache, RuleKind};
 use hilbo_sim::functions::Benchmark;
 use hilbo_sim::simulate::{
-    ModelOptions, PwLevel, SIMULATION_CANDIDATES, SIMULATION_REFIT_EVERY, SIMULATION_RESTARTS,
-    SimulationParams, Threshold, TrialResult, run_trial, trial_csv, trial_dump, trial_seed,
+    CmaesSimulation, ModelOptions, PwLevel, SIMULATION_CANDIDATES, SIMULATION_REFIT_EVERY,
+    SIMULATION_RESTARTS, SimulationParams, Threshold, TrialResult, run_trial, trial_csv,
+    trial_dump, trial_seed,
 };
 use hilbo_sim::sweep::write_atomic;
 use serde::Serialize;
@@ -118,6 +119,18 @@ pub struct Args {
     /// posterior standard deviations (0: lowest posterior mean, the thesis).
     #[arg(long, default_value_t = 0.0)]
     incumbent_kappa: f64,
+    /// Optimiser: gp (the GP with the stopping rule, default) or cmaes (the
+    /// CMA-ES protocol: fixed windows of N, generations told at once, the
+    /// CMA-ES mean as the estimated minimum; `--rule` and `--threshold` are
+    /// then not used).
+    #[arg(long, default_value = "gp")]
+    optimiser: String,
+    /// CMA-ES population size, 2..=64 (default 4 + floor(3 ln d)).
+    #[arg(long)]
+    population: Option<usize>,
+    /// CMA-ES initial step size as a fraction of each range, [0.01, 1].
+    #[arg(long, default_value_t = 0.3)]
+    initial_step: f64,
 }
 
 #[derive(Serialize)]
@@ -153,7 +166,28 @@ pub fn params(args: &Args) -> anyhow::Result<SimulationParams> {
     let threshold: Threshold = args.threshold.parse().context("reading --threshold")?;
     let pw: PwLevel = args.pw.parse().context("reading --pw")?;
     anyhow::ensure!(args.trials >= 1, "--trials must be >= 1, got 0");
+    let cmaes = match args.optimiser.as_str() {
+        "gp" => {
+            anyhow::ensure!(
+                args.population.is_none(),
+                "--population is a CMA-ES setting: use it with --optimiser cmaes"
+            );
+            None
+        }
+        "cmaes" => {
+            anyhow::ensure!(
+                args.dump_trials.is_none(),
+                "--dump-trials writes the GP loop's inputs: not with --optimiser cmaes"
+            );
+            Some(CmaesSimulation {
+                population: args.population,
+                initial_step: args.initial_step,
+            })
+        }
+        other => anyhow::bail!("--optimiser must be gp or cmaes, got {other:?}"),
+    };
     Ok(SimulationParams {
+        cmaes,
         max_measurements: args.max_measurements,
         exploration: args.exploration,
         budget: args.budget,

@@ -48,6 +48,12 @@
 //! design, fixed 2-minute windows, the fixed-tau (42 s) least-squares
 //! estimate of each window, the same GP optimiser (MAP), the incumbent
 //! (lowest posterior mean at an observed point) recommended.
+//!
+//! The variant `cmaes` is the CMA-ES protocol of the Collins and Slade
+//! groups through the engine (`[optimiser] kind = "cmaes"` over the
+//! defaults: generations of 9 conditions, 2-minute windows, least squares,
+//! the CMA-ES mean recommended). It has no exploration and no break, so at
+//! a given budget it has walked that much less than the GP protocols.
 
 use std::path::PathBuf;
 
@@ -81,8 +87,9 @@ pub struct Args {
     #[arg(long)]
     subjects: String,
     /// A built-in configuration: `default`, `fixed-window` (the default with
-    /// the fixed window) or `earlier-studies` (fixed 2-minute windows,
-    /// least squares, outside the engine). Repeatable.
+    /// the fixed window), `earlier-studies` (fixed 2-minute windows,
+    /// least squares, outside the engine) or `cmaes` (the CMA-ES protocol
+    /// through the engine, `[optimiser] kind = "cmaes"`). Repeatable.
     #[arg(long)]
     variant: Vec<String>,
     /// An experiment config (TOML), as `FILE` or `LABEL=FILE`. Repeatable.
@@ -169,8 +176,15 @@ fn builtin(name: &str) -> anyhow::Result<Protocol> {
             Protocol::Engine(Box::new(c))
         }
         "earlier-studies" => Protocol::EarlierStudies(Box::default()),
+        "cmaes" => {
+            let mut c = ExperimentConfig::default();
+            c.optimiser.kind = hilbo_lab::config::OptimiserKind::Cmaes;
+            Protocol::Engine(Box::new(c))
+        }
         other => {
-            bail!("unknown --variant {other:?}: use default, fixed-window or earlier-studies")
+            bail!(
+                "unknown --variant {other:?}: use default, fixed-window, earlier-studies or cmaes"
+            )
         }
     })
 }
