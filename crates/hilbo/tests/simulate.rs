@@ -157,3 +157,59 @@ fn sweep_shards_merge_to_the_unsharded_result_and_report() {
         "not a sweep folder",
     );
 }
+
+#[test]
+fn simulate_runs_the_cmaes_protocol_and_refuses_its_settings_without_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path().join("c");
+    let out = simulate(
+        d.to_str().unwrap(),
+        &[
+            "--rule",
+            "fixed",
+            "--optimiser",
+            "cmaes",
+            "--population",
+            "4",
+            "--json",
+        ],
+    );
+    ok(&out);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["id"], "branin-fixed-0-exact-e3-n5-b35-c128-cmaes-p4");
+    assert_eq!(v["config"]["cmaes"]["population"], 4);
+    for t in v["trials"].as_array().unwrap() {
+        // 35 measurements of 5 after 15 of exploration's worth: 4 windows.
+        assert_eq!(t["measurements_used"], 20);
+        assert_eq!(t["evaluations"], 4);
+    }
+    let e = tmp.path().join("e");
+    fails_with(
+        &simulate(
+            e.to_str().unwrap(),
+            &["--rule", "fixed", "--population", "4"],
+        ),
+        "--population is a CMA-ES setting",
+    );
+    fails_with(
+        &simulate(
+            e.to_str().unwrap(),
+            &["--rule", "fixed", "--optimiser", "nelder"],
+        ),
+        "--optimiser must be gp or cmaes",
+    );
+    fails_with(
+        &simulate(
+            e.to_str().unwrap(),
+            &[
+                "--rule",
+                "fixed",
+                "--optimiser",
+                "cmaes",
+                "--initial-step",
+                "2",
+            ],
+        ),
+        "cmaes.initial_step",
+    );
+}

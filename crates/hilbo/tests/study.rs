@@ -304,3 +304,47 @@ fn priors_come_from_the_other_half_and_contrasts_pair_across_budgets() {
         assert!(e.contains(bad[0]), "{bad:?}: {e}");
     }
 }
+
+/// `--variant cmaes`: the CMA-ES protocol through the engine, with no
+/// exploration (every evaluation is an optimisation one, 2-minute windows)
+/// and before its first generation the centre of the box recommended.
+#[test]
+fn the_cmaes_variant_runs_the_protocol_through_the_engine() {
+    let r = study(&[
+        "--subjects",
+        "held-out",
+        "--variant",
+        "default",
+        "--variant",
+        "cmaes",
+    ]);
+    assert_eq!(r["configs"], serde_json::json!(["default", "cmaes"]));
+    let sessions = r["sessions"].as_array().unwrap();
+    let cmaes: Vec<&serde_json::Value> =
+        sessions.iter().filter(|s| s["config"] == "cmaes").collect();
+    assert_eq!(cmaes.len(), 2 * 2);
+    for sess in &cmaes {
+        let evals = sess["evaluations"].as_array().unwrap();
+        assert!(!evals.is_empty());
+        assert!(evals.iter().all(|e| e["phase"] == "optimisation"), "{sess}");
+        assert_eq!(sess["on_bound"], false);
+    }
+    // 1 or 2 minutes complete no generation of 9: every member's
+    // recommendation is the starting mean, the centre of the box, whatever
+    // its seed and breaths.
+    assert!(
+        cmaes
+            .iter()
+            .all(|s| s["recommended"] == cmaes[0]["recommended"])
+    );
+    assert_eq!(cmaes[0]["recommended"].as_array().unwrap().len(), 6);
+    let default: Vec<&serde_json::Value> = sessions
+        .iter()
+        .filter(|s| s["config"] == "default")
+        .collect();
+    assert!(
+        default
+            .iter()
+            .any(|s| s["recommended"] != cmaes[0]["recommended"])
+    );
+}
