@@ -82,8 +82,14 @@ impl Engine {
         }
         let power = self.config.energy().power(vo2, vco2);
         let elapsed = (time_s - cur.start_s).max(0.0);
-        let estimate = match self.ukf.update(elapsed, power) {
-            Ok(e) => e,
+        let updated = match self.cmaes.as_mut() {
+            Some(c) => c.update(elapsed, power),
+            None => self.ukf.update(elapsed, power).map(Some),
+        };
+        let estimate = match updated {
+            Ok(Some(e)) => e,
+            // The least-squares fit needs three breaths.
+            Ok(None) => return,
             Err(e) => {
                 self.alarm(
                     AlarmKind::EstimatorFailed,
@@ -97,8 +103,17 @@ impl Engine {
         let index = cur.index;
         let phase = self.phase;
         let max_s = self.config.max_seconds();
-        let d = match phase {
-            Phase::Optimisation => {
+        let cmaes_window = self.cmaes.as_ref().map(|c| c.measurement_s());
+        let d = match (phase, cmaes_window) {
+            // The CMA-ES protocol: a fixed-length measurement, no time cap
+            // beyond it.
+            (Phase::Optimisation, Some(d)) => BreathDecision {
+                statistic: elapsed,
+                threshold: d,
+                stop: (elapsed >= d).then_some(StopReason::Duration),
+                error: None,
+            },
+            (Phase::Optimisation, None) => {
                 let incumbent = self.incumbent.as_ref().map(|i| i.estimate);
                 decide_breath(
                     &mut self.rule,
@@ -109,7 +124,7 @@ impl Engine {
                     max_s,
                 )
             }
-            Phase::Validation => {
+            (Phase::Validation, _) => {
                 let d = self.config.validation_duration_s();
                 BreathDecision {
                     statistic: elapsed,
@@ -185,6 +200,9 @@ impl Engine {
                 }
             }
             self.previous = Some(e);
+        }
+        if cur.phase == Phase::Optimisation && valid {
+            self.cmaes_report(cur.proposer, reason, cur.setting.as_deref(), estimate, out);
         }
         if cur.phase == Phase::Exploration && valid {
             self.exploration_traces

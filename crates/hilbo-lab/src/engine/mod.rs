@@ -162,6 +162,7 @@ use crate::config::CheckedExperiment;
 use crate::device::{DeviceCommand, ProfileParams};
 
 mod clock;
+mod cmaes;
 mod events;
 mod invalid;
 mod measure;
@@ -306,6 +307,8 @@ pub struct Engine {
     /// For each entry of `validation_order`, the invalid evaluation it
     /// measures again, if it is a re-measure.
     validation_of: Vec<Option<usize>>,
+    /// The CMA-ES protocol's state (`[optimiser] kind = "cmaes"`).
+    cmaes: Option<cmaes::CmaesRun>,
 }
 
 type ExplorationRow = (Vec<(f64, f64)>, Vec<Estimate>, Option<Estimate>);
@@ -346,6 +349,17 @@ impl Engine {
         let params = config.optimizer_params().clone();
         let mut optimizer = Optimizer::new(config.search_space().clone(), params.check()?);
         optimizer.set_prior(config.prior().cloned())?;
+        let cmaes = config
+            .cmaes()
+            .map(cmaes::CmaesRun::new)
+            .transpose()
+            .map_err(|e| {
+                EngineError::Model(crate::config::ConfigError::Field {
+                    field: "optimiser".into(),
+                    value: "cmaes".into(),
+                    allowed: e.to_string(),
+                })
+            })?;
         Ok(Self {
             config,
             cache,
@@ -392,6 +406,7 @@ impl Engine {
             remeasured: Vec::new(),
             validation_evals: Vec::new(),
             validation_of: Vec::new(),
+            cmaes,
         })
     }
 
@@ -414,6 +429,12 @@ impl Engine {
     /// Whether the engine waits for a [`Event::DeviceAck`] after a fault.
     pub fn wants_device_ack(&self) -> bool {
         self.device_fault
+    }
+
+    /// CMA-ES generations told so far (`None` unless `[optimiser] kind =
+    /// "cmaes"`).
+    pub fn cmaes_generations(&self) -> Option<usize> {
+        self.cmaes.as_ref().map(|c| c.generation())
     }
 
     /// The summary, once the session is done.
@@ -469,8 +490,13 @@ impl Engine {
                     self.map_beside = *map_beside && !self.inline_only;
                     self.time_s = *time_s;
                     self.last_breath_s = *time_s;
-                    self.set_phase(Phase::Exploration, &mut out);
-                    self.start_exploration_point(&mut out);
+                    if self.cmaes.is_some() {
+                        // CMA-ES: the first generation is the exploration.
+                        self.start_optimisation(&mut out);
+                    } else {
+                        self.set_phase(Phase::Exploration, &mut out);
+                        self.start_exploration_point(&mut out);
+                    }
                 }
             }
             Event::Breath {

@@ -30,6 +30,8 @@ pub enum Proposer {
     /// The setting of an evaluation the operator marked invalid, measured
     /// again (the evaluation's `remeasure_of` names which).
     Remeasure,
+    /// The CMA-ES protocol's candidate (`[optimiser] kind = "cmaes"`).
+    Cmaes,
 }
 
 /// Alarm kinds.
