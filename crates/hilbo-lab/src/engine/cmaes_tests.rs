@@ -198,3 +198,69 @@ fn a_skipped_candidate_is_measured_again() {
     assert_eq!(again, first, "the skipped candidate is asked again");
     assert_eq!(engine.cmaes_generations(), Some(0));
 }
+
+#[test]
+fn an_invalid_candidate_is_asked_again_by_cmaes_and_a_told_one_cannot_be_taken_back() {
+    let checked = cmaes_session(7).check().unwrap();
+    let mut engine = Engine::new(checked).unwrap();
+    let proposal = |acts: &[Action]| {
+        acts.iter().find_map(|a| match a {
+            Action::ProposalMade {
+                setting, source, ..
+            } => Some((setting.clone(), *source)),
+            _ => None,
+        })
+    };
+    let start = engine.handle(&Event::Start {
+        time_s: 0.0,
+        protocol: PROTOCOL,
+        map_beside: false,
+    });
+    let (first, _) = proposal(&start).unwrap();
+    let acts = engine.handle(&Event::Command {
+        time_s: 5.0,
+        command: OperatorCommand::Invalidate {
+            evaluation: None,
+            reason: "mask leak".into(),
+        },
+    });
+    // CMA-ES asks for the candidate again (it was not told); the re-measure
+    // queue does not add a second copy.
+    assert_eq!(proposal(&acts), Some((first, Proposer::Cmaes)));
+    assert_eq!(engine.cmaes_generations(), Some(0));
+
+    // A full window told to CMA-ES cannot be marked invalid afterwards.
+    let mut t = 5.0;
+    let told = loop {
+        t += 2.5;
+        let acts = engine.handle(&Event::Breath {
+            time_s: t,
+            vo2_ml_min: 1000.0,
+            vco2_ml_min: 850.0,
+        });
+        let done = acts.iter().find_map(|a| match a {
+            Action::EvaluationFinished(e) if e.reason == StopReason::Duration => Some(e.index),
+            _ => None,
+        });
+        if let Some(i) = done {
+            break i;
+        }
+        assert!(t < 600.0, "no full window finished");
+    };
+    let acts = engine.handle(&Event::Command {
+        time_s: engine.now_s(),
+        command: OperatorCommand::Invalidate {
+            evaluation: Some(told),
+            reason: "stumbled".into(),
+        },
+    });
+    assert!(acts.iter().any(|a| matches!(
+        a,
+        Action::Alarm(r) if r.kind == AlarmKind::InvalidateRefused && r.message.contains("told to CMA-ES")
+    )));
+    assert!(
+        !acts
+            .iter()
+            .any(|a| matches!(a, Action::EvaluationInvalidated(_)))
+    );
+}

@@ -8,7 +8,7 @@ use hilbo_core::optimizer::Optimizer;
 use hilbo_core::stopping::StopReason;
 
 use super::events::check_invalid_reason;
-use super::{Action, AlarmKind, Engine, Phase};
+use super::{Action, AlarmKind, Engine, Phase, Proposer};
 
 impl Engine {
     /// Mark `evaluation` (`None`: the current one) invalid for `reason`.
@@ -44,7 +44,12 @@ impl Engine {
         let (index, phase, setting, condition) =
             (cur.index, cur.phase, cur.setting.clone(), cur.condition);
         self.finish_current_as(StopReason::Skipped, Some(reason), out);
-        self.queue_remeasure(index, phase, setting, condition);
+        // A CMA-ES candidate that was not measured for its full window is
+        // not told to CMA-ES, which asks for it again: no second copy in the
+        // re-measure queue.
+        if !(self.cmaes.is_some() && phase == Phase::Optimisation) {
+            self.queue_remeasure(index, phase, setting, condition);
+        }
         self.advance(out);
     }
 
@@ -64,6 +69,14 @@ impl Engine {
         };
         if let Some(r) = &self.evaluations[pos].invalid {
             let why = format!("evaluation {index} is already invalid ({r})");
+            return self.alarm(AlarmKind::InvalidateRefused, why, out);
+        }
+        let e = &self.evaluations[pos];
+        if self.cmaes.is_some() && e.proposer == Proposer::Cmaes && e.reason == StopReason::Duration
+        {
+            let why = format!(
+                "evaluation {index} has been told to CMA-ES, which cannot take a value back; mark a CMA-ES evaluation invalid while it is measured"
+            );
             return self.alarm(AlarmKind::InvalidateRefused, why, out);
         }
         // Observations are the told, valid evaluations in order.
