@@ -730,29 +730,17 @@ pub fn run_trial(
         return cmaes::run_cmaes_trial(config, c, trial, seed);
     }
     let f = p.function;
-    let moments = f.moments(MomentSource::Thesis);
-    let sd = moments.std();
-    let kf_config =
-        ScalarKalmanConfig::simulation(moments.mean(), moments.variance(), p.pw.factor());
-    let mut kf = ScalarKalman::new(kf_config)?;
-    let space = f.space();
+    let sd = f.moments(MomentSource::Thesis).std();
     let f_min = f.minimum();
     let n = p.max_measurements;
-    let inputs = trial_inputs(config, seed)?;
     let explore = config.exploration_measurements();
-
-    let mut optimizer_params = config.optimizer.clone();
-    optimizer_params.seed = seed;
-    let mut opt = Optimizer::new(space.clone(), optimizer_params.check()?);
-
-    // Exploration: the same points and observations for every configuration
-    // of this trial.
-    let (means, variances) = exploration_traces(config, &inputs, &mut kf)?;
-    for ((x, m), v) in inputs.design.iter().zip(&means).zip(&variances) {
-        if let (Some(m), Some(v)) = (m.last(), v.last()) {
-            opt.tell(x, *m, *v)?;
-        }
-    }
+    let ExploredTrial {
+        mut kf,
+        inputs,
+        mut opt,
+        means,
+        variances,
+    } = explore_trial(config, seed)?;
     let (rule_config, adaptive_thresholds) = trial_rule(config, &means, &variances, cache)?;
     let mut rule = rule_config.build(cache)?;
     let mut noise = inputs.noise[explore..].iter().copied();
@@ -839,6 +827,53 @@ type Traces = Vec<Vec<f64>>;
 
 /// The filter's trace `(mu_t, sigma_t^2)`, `t = 1..N`, at every exploration
 /// point, from the first `E N` noise draws.
+/// A trial at the end of its exploration, the same for every
+/// configuration of the trial (and CMA-ES's normaliser): its inputs, the
+/// scalar Kalman filter, the optimiser told the exploration's final
+/// estimates, and the exploration's traces.
+pub(crate) struct ExploredTrial {
+    /// The filter of the trial's measurements.
+    pub(crate) kf: ScalarKalman,
+    /// The exploration design and the noise draws.
+    pub(crate) inputs: TrialInputs,
+    /// The GP optimiser, told the exploration.
+    pub(crate) opt: Optimizer,
+    /// The exploration's estimate traces: means and variances.
+    pub(crate) means: Traces,
+    /// See [`ExploredTrial::means`].
+    pub(crate) variances: Traces,
+}
+
+/// Run the exploration of trial `seed` of `config` (see [`ExploredTrial`]).
+pub(crate) fn explore_trial(
+    config: &SimulationConfig,
+    seed: u64,
+) -> Result<ExploredTrial, SimulationError> {
+    let p = &config.params;
+    let f = p.function;
+    let moments = f.moments(MomentSource::Thesis);
+    let kf_config =
+        ScalarKalmanConfig::simulation(moments.mean(), moments.variance(), p.pw.factor());
+    let mut kf = ScalarKalman::new(kf_config)?;
+    let inputs = trial_inputs(config, seed)?;
+    let mut optimizer_params = config.optimizer.clone();
+    optimizer_params.seed = seed;
+    let mut opt = Optimizer::new(f.space(), optimizer_params.check()?);
+    let (means, variances) = exploration_traces(config, &inputs, &mut kf)?;
+    for ((x, m), v) in inputs.design.iter().zip(&means).zip(&variances) {
+        if let (Some(m), Some(v)) = (m.last(), v.last()) {
+            opt.tell(x, *m, *v)?;
+        }
+    }
+    Ok(ExploredTrial {
+        kf,
+        inputs,
+        opt,
+        means,
+        variances,
+    })
+}
+
 pub(crate) fn exploration_traces(
     config: &SimulationConfig,
     inputs: &TrialInputs,

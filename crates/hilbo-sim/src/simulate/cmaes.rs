@@ -25,14 +25,12 @@
 //! its configuration and seed.
 
 use hilbo_core::cmaes::{CmaesConfig, CmaesSession, default_population};
-use hilbo_core::estimate::{Estimator, ScalarKalman, ScalarKalmanConfig};
-use hilbo_core::optimizer::Optimizer;
+use hilbo_core::estimate::Estimator;
 use hilbo_core::stopping::StopReason;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    EvaluationRecord, SimulationConfig, SimulationError, TrialResult, exploration_traces,
-    trial_inputs,
+    EvaluationRecord, ExploredTrial, SimulationConfig, SimulationError, TrialResult, explore_trial,
 };
 use crate::functions::MomentSource;
 
@@ -124,27 +122,19 @@ pub(super) fn run_cmaes_trial(
 ) -> Result<TrialResult, SimulationError> {
     let p = config.params();
     let f = p.function;
-    let moments = f.moments(MomentSource::Thesis);
-    let sd = moments.std();
-    let kf_config =
-        ScalarKalmanConfig::simulation(moments.mean(), moments.variance(), p.pw.factor());
-    let mut kf = ScalarKalman::new(kf_config)?;
+    let sd = f.moments(MomentSource::Thesis).std();
     let space = f.space();
     let f_min = f.minimum();
     let n = p.max_measurements;
-    let inputs = trial_inputs(config, seed)?;
     let explore = config.exploration_measurements();
 
     // The normaliser of eq 3.10: the GP configurations' x_0.
-    let mut optimizer_params = config.optimizer.clone();
-    optimizer_params.seed = seed;
-    let mut opt = Optimizer::new(space.clone(), optimizer_params.check()?);
-    let (means, variances) = exploration_traces(config, &inputs, &mut kf)?;
-    for ((x, m), v) in inputs.design.iter().zip(&means).zip(&variances) {
-        if let (Some(m), Some(v)) = (m.last(), v.last()) {
-            opt.tell(x, *m, *v)?;
-        }
-    }
+    let ExploredTrial {
+        mut kf,
+        inputs,
+        mut opt,
+        ..
+    } = explore_trial(config, seed)?;
     let f0 = f.value_unchecked(&opt.incumbent()?.x);
     let initial_gap = f0 - f_min;
     let normalise = |fx: f64| {
