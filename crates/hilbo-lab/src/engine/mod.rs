@@ -591,6 +591,8 @@ impl Engine {
 mod tests;
 #[cfg(test)]
 mod tests_invalid;
+#[cfg(test)]
+mod tests_validation;
 
 #[cfg(test)]
 mod rule_view_tests {

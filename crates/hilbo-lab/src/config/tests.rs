@@ -1,0 +1,352 @@
+//! Tests of [`super`].
+
+use super::*;
+
+#[test]
+fn the_model_section_reaches_the_optimiser_and_is_checked() {
+    let c = ExperimentConfig::from_toml(
+        "seed = 7\n[model]\nkernel = \"se\"\nlengthscale_prior = \"dimension_scaled\"\nfresh_candidates = true\n",
+    )
+    .unwrap();
+    let p = optimizer_params(&c).unwrap();
+    assert_eq!(p.kernel, hilbo_core::kernel::KernelKind::SquaredExponential);
+    assert!(p.fresh_candidates && p.incumbent_start);
+    assert_eq!(p.seed, 7);
+    // The default is the thesis's model, with the seed as before.
+    let d = optimizer_params(&ExperimentConfig::default()).unwrap();
+    assert_eq!(
+        d,
+        OptimizerParams {
+            seed: 1,
+            ..OptimizerParams::default()
+        }
+    );
+    for (text, field) in [
+        (
+            "[model]\nsignal_prior_sigma = 0.0\n",
+            "model.signal_prior_sigma",
+        ),
+        ("[model]\nkernal = \"se\"\n", "kernal"),
+        ("[model]\nkernel = \"rbf\"\n", "rbf"),
+    ] {
+        let msg = match ExperimentConfig::from_toml(text) {
+            Ok(c) => c.check().err().map(|e| e.to_string()).unwrap_or_default(),
+            Err(e) => e.to_string(),
+        };
+        assert!(msg.contains(field), "{text}: {msg}");
+    }
+}
+
+#[test]
+fn default_is_valid_and_thesis_like() {
+    let c = ExperimentConfig::default().check().unwrap();
+    assert_eq!(c.exploration().len(), 8);
+    assert_eq!(c.space().dim(), 6);
+    assert_eq!(c.rule().max_measurements(), 45);
+    for x in c.exploration() {
+        assert!(c.space().check(x).is_ok());
+    }
+}
+
+#[test]
+fn errors_name_the_field_and_range() {
+    let c = ExperimentConfig {
+        min_breaths: 50,
+        ..ExperimentConfig::default()
+    };
+    let msg = c.check().unwrap_err().to_string();
+    assert!(
+        msg.contains("min_breaths") && msg.contains("1..=45"),
+        "{msg}"
+    );
+    let c = ExperimentConfig {
+        budget_min: -1.0,
+        ..ExperimentConfig::default()
+    };
+    assert!(c.check().unwrap_err().to_string().contains("budget_min"));
+    let c = ExperimentConfig {
+        exploration: ExplorationSpec::List(vec![vec![500.0, 5.0, 20.0, 50.0, 0.5, 0.5]]),
+        ..ExperimentConfig::default()
+    };
+    let msg = c.check().unwrap_err().to_string();
+    assert!(msg.contains("exploration[0]"), "{msg}");
+    let c = ExperimentConfig {
+        mcmc_samples: 0,
+        ..ExperimentConfig::default()
+    };
+    let msg = c.check().unwrap_err().to_string();
+    assert!(
+        msg.contains("mcmc_samples") && msg.contains("1..=256"),
+        "{msg}"
+    );
+    let c = ExperimentConfig {
+        mcmc_burn_in: 5000,
+        ..ExperimentConfig::default()
+    };
+    let msg = c.check().unwrap_err().to_string();
+    assert!(msg.contains("mcmc_burn_in"), "{msg}");
+}
+
+#[test]
+fn the_search_space_is_capped_and_the_design_feasible() {
+    let c = ExperimentConfig {
+        max_peak_force_n: 150.0,
+        ..ExperimentConfig::default()
+    }
+    .check()
+    .unwrap();
+    assert_eq!(c.space().parameters()[0].upper(), 300.0);
+    assert_eq!(c.search_space().parameters()[0].upper(), 150.0);
+    assert_eq!(c.exploration().len(), 8);
+    for x in c.exploration() {
+        assert!(x[0] <= 150.0 && c.guard().accepts(x), "{x:?}");
+    }
+    // The default space is feasible everywhere: the design is the plain
+    // Sobol design of the box, as before the force cap was a bound.
+    let d = ExperimentConfig::default().check().unwrap();
+    let plain: Vec<Vec<f64>> = sobol(8, 6, 1)
+        .iter()
+        .map(|u| d.space().from_unit(u).unwrap())
+        .collect();
+    assert_eq!(d.exploration(), plain.as_slice());
+    // Overlapping timing bounds: every design point is ordered.
+    let o = ExperimentConfig {
+        parameter: Some(overlapping()),
+        exploration: ExplorationSpec::Count(17),
+        ..ExperimentConfig::default()
+    }
+    .check()
+    .unwrap();
+    assert_eq!(o.exploration().len(), 17);
+    for x in o.exploration() {
+        assert!(o.guard().accepts(x), "{x:?}");
+    }
+}
+
+fn overlapping() -> Vec<Parameter> {
+    crate::device::profile::PARAMETER_NAMES
+        .iter()
+        .zip([
+            (80.0, 300.0),
+            (0.0, 40.0),
+            (10.0, 50.0),
+            (20.0, 60.0),
+            (0.1, 0.9),
+            (0.1, 0.9),
+        ])
+        .map(|(n, (lo, hi))| Parameter::new(*n, lo, hi).unwrap())
+        .collect()
+}
+
+#[test]
+fn empty_feasible_sets_and_unordered_bounds_name_the_right_fields() {
+    let c = ExperimentConfig {
+        max_peak_force_n: 80.0,
+        ..ExperimentConfig::default()
+    };
+    let msg = c.check().unwrap_err().to_string();
+    assert!(
+        msg.contains("max_peak_force_n") && msg.contains("peak_force.lower"),
+        "{msg}"
+    );
+    let mut p = overlapping();
+    p[1] = Parameter::new("onset_timing", 50.0, 60.0).unwrap();
+    p[2] = Parameter::new("peak_timing", 10.0, 40.0).unwrap();
+    let msg = ExperimentConfig {
+        parameter: Some(p),
+        ..ExperimentConfig::default()
+    }
+    .check()
+    .unwrap_err()
+    .to_string();
+    assert!(
+        msg.contains("onset_timing")
+            && msg.contains("peak_timing")
+            && msg.contains("offset_timing"),
+        "{msg}"
+    );
+    assert!(!msg.contains("max_peak_force_n"), "{msg}");
+    // Unordered centres but an ordered setting exists: accepted, and zero
+    // assistance is ordered.
+    let mut p = overlapping();
+    p[1] = Parameter::new("onset_timing", 0.0, 90.0).unwrap();
+    p[2] = Parameter::new("peak_timing", 10.0, 40.0).unwrap();
+    let c = ExperimentConfig {
+        parameter: Some(p),
+        ..ExperimentConfig::default()
+    }
+    .check()
+    .unwrap();
+    let z = c.guard().zero_assistance().values();
+    assert!(z[1] < z[2] && z[2] < z[3], "{z:?}");
+}
+
+#[test]
+fn no_debug_output_and_the_window_only_with_adaptive() {
+    let c = ExperimentConfig {
+        max_breaths: 2,
+        min_breaths: 2,
+        ..ExperimentConfig::default()
+    };
+    assert!(c.check().is_ok());
+    let c = ExperimentConfig {
+        max_breaths: 2,
+        min_breaths: 2,
+        stopping: StoppingSpec {
+            adaptive: true,
+            ..StoppingSpec::default()
+        },
+        ..ExperimentConfig::default()
+    };
+    let msg = c.check().unwrap_err().to_string();
+    assert!(msg.contains("stopping.adaptive_window"), "{msg}");
+    let c = ExperimentConfig {
+        stopping: StoppingSpec {
+            threshold: Some(1.5),
+            ..StoppingSpec::default()
+        },
+        ..ExperimentConfig::default()
+    };
+    let msg = c.check().unwrap_err().to_string();
+    assert!(msg.starts_with("stopping.threshold = 1.5"), "{msg}");
+    assert!(!msg.contains("StoppingSpec") && !msg.contains('{'), "{msg}");
+    let c = ExperimentConfig {
+        exploration: ExplorationSpec::List(vec![vec![200.0, 5.0, 25.0, 45.0, 0.5, 0.5]]),
+        max_peak_force_n: 150.0,
+        ..ExperimentConfig::default()
+    };
+    let msg = c.check().unwrap_err().to_string();
+    assert!(
+        msg.contains("exploration[0] = [200, 5, 25, 45, 0.5, 0.5]") && msg.contains("150"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn a_setting_the_guard_refuses_is_an_alarm_and_not_a_measurement() {
+    use crate::engine::{Action, AlarmKind, Engine, Event};
+    let x = vec![200.0, 5.0, 25.0, 45.0, 0.5, 0.5];
+    let c = ExperimentConfig {
+        exploration: ExplorationSpec::List(vec![x.clone()]),
+        max_breaths: 3,
+        min_breaths: 2,
+        ..ExperimentConfig::default()
+    }
+    .check()
+    .unwrap();
+    // The device's limits tightened after the plan was checked.
+    let tighter = SafetyGuard::new(default_space(), 150.0).unwrap();
+    let mut engine = Engine::new(c.with_guard(tighter)).unwrap();
+    let mut out = engine.handle(&Event::Start {
+        time_s: 0.0,
+        protocol: crate::engine::PROTOCOL,
+        map_beside: false,
+    });
+    for i in 1..=3 {
+        out.extend(engine.handle(&Event::Breath {
+            time_s: 2.5 * f64::from(i),
+            vo2_ml_min: 1000.0,
+            vco2_ml_min: 850.0,
+        }));
+    }
+    assert!(
+        out.iter()
+            .any(|a| matches!(a, Action::Alarm(r) if r.kind == AlarmKind::SettingRefused)),
+        "{out:?}"
+    );
+    assert!(!out.iter().any(|a| matches!(
+        a,
+        Action::SetDevice {
+            command: crate::device::DeviceCommand::Assist(_)
+        }
+    )));
+    let started = out
+        .iter()
+        .find_map(|a| match a {
+            Action::EvaluationStarted { setting, .. } => Some(setting.clone()),
+            _ => None,
+        })
+        .unwrap();
+    assert_eq!(started, None, "recorded as zero assistance, not at {x:?}");
+    let finished = out
+        .iter()
+        .find_map(|a| match a {
+            Action::EvaluationFinished(r) => Some(r.clone()),
+            _ => None,
+        })
+        .unwrap();
+    assert!(
+        finished.setting.is_empty() && !finished.told,
+        "{finished:?}"
+    );
+}
+
+#[test]
+fn errors_name_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("exp.toml");
+    std::fs::write(
+        &p,
+        "[[parameter]]\nname = \"peak_force\"\nlowr = 5.0\nupper = 9.0\n",
+    )
+    .unwrap();
+    let msg = ExperimentConfig::from_file(&p).unwrap_err().to_string();
+    assert!(msg.contains("exp.toml") && msg.contains("lowr"), "{msg}");
+    let msg = ExperimentConfig::from_file(&dir.path().join("none.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("none.toml"), "{msg}");
+}
+
+#[test]
+fn exploration_breaths_is_checked_and_defaults_to_the_window() {
+    let c = ExperimentConfig::default().check().unwrap();
+    assert_eq!(c.exploration_breaths(), c.max_breaths());
+    let c = ExperimentConfig::from_toml("max_breaths = 90\nexploration_breaths = 45\n")
+        .unwrap()
+        .check()
+        .unwrap();
+    assert_eq!((c.exploration_breaths(), c.max_breaths()), (45, 90));
+    for (text, needle) in [
+        ("exploration_breaths = 1\n", "in 2..=200"),
+        ("exploration_breaths = 201\n", "in 2..=200"),
+        (
+            "max_breaths = 90\nexploration_breaths = 45\n[stopping]\nadaptive = true\n",
+            "full-length exploration traces",
+        ),
+    ] {
+        let e = ExperimentConfig::from_toml(text)
+            .unwrap()
+            .check()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("exploration_breaths") && e.contains(needle),
+            "{e}"
+        );
+    }
+}
+
+#[test]
+fn unknown_fields_are_refused() {
+    for (text, field) in [
+        (
+            "[[parameter]]\nname = \"a\"\nlower = 0.0\nupper = 1.0\nunits = \"N\"\n",
+            "units",
+        ),
+        (
+            "[[parameter]]\nname = \"a\"\nlowr = 5.0\nlower = 0.0\nupper = 1.0\n",
+            "lowr",
+        ),
+    ] {
+        let e = ExperimentConfig::from_toml(text).unwrap_err();
+        assert!(e.to_string().contains(field), "{e}");
+    }
+    let e = ExperimentConfig::from_toml("budget_mins = 3").unwrap_err();
+    assert!(e.to_string().contains("budget_mins"), "{e}");
+    let c = ExperimentConfig::from_toml(
+        "seed = 3\nexploration = 4\n[stopping]\nrule = \"offset\"\nthreshold = 0.5\n",
+    )
+    .unwrap();
+    assert_eq!(c.check().unwrap().exploration().len(), 4);
+}
