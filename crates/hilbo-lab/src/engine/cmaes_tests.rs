@@ -56,6 +56,13 @@ fn a_cmaes_session_runs_generations_of_fixed_windows_and_recommends_the_mean() {
     let evals = finished_evaluations(&actions);
     // 13 minutes of 60 s windows (plus the breath that crosses each one).
     assert!((11..=13).contains(&evals.len()), "{}", evals.len());
+    // Its windows are fixed already: stopping saved nothing.
+    let summary = engine.summary().unwrap();
+    assert_eq!(summary.evaluations_saved, 0.0);
+    assert_eq!(
+        summary.fixed_window_evaluations,
+        summary.optimisation_evaluations as f64
+    );
     let (full, cut) = evals.split_at(evals.len() - 1);
     assert_eq!(cut[0].reason, StopReason::Budget);
     for e in full {

@@ -365,7 +365,12 @@ impl Engine {
             .filter(|e| e.phase == Phase::Optimisation)
             .collect();
         let optimisation_breaths: usize = opt.iter().map(|e| e.breaths).sum();
-        let fixed = optimisation_breaths as f64 / self.config.max_breaths() as f64;
+        // A CMA-ES evaluation is a fixed window already: nothing is saved.
+        let fixed = if self.cmaes.is_some() {
+            opt.len() as f64
+        } else {
+            optimisation_breaths as f64 / self.config.max_breaths() as f64
+        };
         let report = self.filter.report();
         Summary {
             best_setting,
