@@ -34,6 +34,17 @@ fn drive_with(
     faults: bool,
     beside: bool,
 ) -> (Engine, Vec<Event>, Vec<Action>) {
+    drive_commanded(config, faults, beside, |_| None)
+}
+
+/// [`drive_with`], where after every handled event `command` may send an
+/// operator command (handled next, at the engine's time).
+pub(super) fn drive_commanded(
+    config: ExperimentConfig,
+    faults: bool,
+    beside: bool,
+    mut command: impl FnMut(&Engine) -> Option<OperatorCommand>,
+) -> (Engine, Vec<Event>, Vec<Action>) {
     let checked = config.check().unwrap();
     let mut stream = VirtualBreaths::new(VirtualConfig::new(7), checked.space()).unwrap();
     let mut engine = Engine::new(checked).unwrap();
@@ -99,7 +110,7 @@ fn drive_with(
         let acts = engine.handle(&events[i]);
         for a in &acts {
             if let Action::SetDevice { command } = a {
-                let t = events[i].time_s().unwrap_or(0.0);
+                let t = events[i].time_s().unwrap_or(engine.now_s());
                 stream.set_setting(t, command.setting().as_deref());
             }
             if let Action::RequestMapProposal { job, state } = a {
@@ -108,6 +119,15 @@ fn drive_with(
             }
         }
         actions.extend(acts);
+        if let Some(c) = command(&engine) {
+            events.insert(
+                i + 1,
+                Event::Command {
+                    time_s: engine.now_s(),
+                    command: c,
+                },
+            );
+        }
         i += 1;
     }
     events.truncate(i);

@@ -7,8 +7,6 @@ use hilbo_core::stopping::StopReason;
 
 use super::*;
 use crate::config::{ExperimentConfig, ExplorationSpec, QualitySpec};
-use hilbo_core::estimate::BreathStream;
-use hilbo_sim::breaths::{VirtualBreaths, VirtualConfig};
 
 fn small(remeasure: usize) -> ExperimentConfig {
     ExperimentConfig {
@@ -26,63 +24,13 @@ fn small(remeasure: usize) -> ExperimentConfig {
     }
 }
 
-/// Drive an engine with the virtual subject; after every handled event
-/// `command` may send an operator command (handled next). MAP proposals
-/// beside the loop (`beside`) are answered as the next event.
+/// The engine tests' driver (no faults), with operator commands.
 fn drive(
     config: ExperimentConfig,
     beside: bool,
-    mut command: impl FnMut(&Engine) -> Option<OperatorCommand>,
+    command: impl FnMut(&Engine) -> Option<OperatorCommand>,
 ) -> (Engine, Vec<Event>, Vec<Action>) {
-    let checked = config.check().unwrap();
-    let mut stream = VirtualBreaths::new(VirtualConfig::new(7), checked.space()).unwrap();
-    let mut engine = Engine::new(checked).unwrap();
-    let mut events = vec![Event::Start {
-        time_s: 0.0,
-        protocol: PROTOCOL,
-        map_beside: beside,
-    }];
-    let mut actions = Vec::new();
-    let mut next_tick = 5.0;
-    let mut i = 0;
-    while engine.phase() != Phase::Done && i < 20_000 {
-        if i >= events.len() {
-            if stream.peek_time() <= next_tick {
-                let b = stream.next_breath();
-                events.push(Event::Breath {
-                    time_s: b.time_s,
-                    vo2_ml_min: b.vo2_ml_min,
-                    vco2_ml_min: b.vco2_ml_min,
-                });
-            } else {
-                events.push(Event::Tick { time_s: next_tick });
-                next_tick += 5.0;
-            }
-        }
-        let acts = engine.handle(&events[i]);
-        for a in &acts {
-            if let Action::SetDevice { command } = a {
-                stream.set_setting(engine.now_s(), command.setting().as_deref());
-            }
-            if let Action::RequestMapProposal { job, state } = a {
-                let outcome = MapOutcome::compute(state.clone());
-                events.insert(i + 1, Event::MapProposal { job: *job, outcome });
-            }
-        }
-        actions.extend(acts);
-        if let Some(c) = command(&engine) {
-            events.insert(
-                i + 1,
-                Event::Command {
-                    time_s: engine.now_s(),
-                    command: c,
-                },
-            );
-        }
-        i += 1;
-    }
-    events.truncate(i);
-    (engine, events, actions)
+    super::tests::drive_commanded(config, false, beside, command)
 }
 
 fn invalidate(evaluation: Option<usize>, reason: &str) -> OperatorCommand {
