@@ -742,22 +742,25 @@ pub fn run_session(
     proposer: Option<&mut dyn BackgroundProposer>,
     hooks: &mut dyn SessionHooks,
 ) -> Result<Summary, RunError> {
+    let is_virtual = matches!(source, SourceSpec::Virtual);
+    // Refused before the journal is touched, so a refused session leaves no
+    // file.
+    let factory = match (is_virtual, &options.subject) {
+        (true, None) => {
+            return Err(RunError::Subject(
+                "no virtual subject was given to the session".into(),
+            ));
+        }
+        (true, Some(f)) => Some(f),
+        (false, _) => None,
+    };
     let (config, journal, events) = open_journal(config, options)?;
     let checked = config.check()?;
-    let is_virtual = matches!(source, SourceSpec::Virtual);
     let is_file = matches!(source, SourceSpec::File(_));
-    let stream = if is_virtual {
-        let factory = options.subject.as_ref().ok_or_else(|| {
-            RunError::Subject("no virtual subject was given to the session".into())
-        })?;
-        Some(
-            factory
-                .build(checked.seed(), checked.space())
-                .map_err(RunError::Subject)?,
-        )
-    } else {
-        None
-    };
+    let stream = factory
+        .map(|f| f.build(checked.seed(), checked.space()))
+        .transpose()
+        .map_err(RunError::Subject)?;
     let device = options.device.open(checked.guard().clone())?;
     let mcmc_compute_s = checked.mcmc_compute_s();
     let engine = Engine::new(checked)?;

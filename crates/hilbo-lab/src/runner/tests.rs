@@ -179,3 +179,19 @@ fn a_recorded_session_replayed_from_its_file_on_the_same_loop_makes_the_same_dec
         "the end of the file stops the session"
     );
 }
+
+#[test]
+fn a_virtual_session_without_a_subject_is_refused_and_writes_no_journal() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("j.sqlite");
+    let options = RunOptions {
+        journal: Some(path.clone()),
+        ..RunOptions::default()
+    };
+    let err = run_virtual(config(), &options, None, &mut NoHooks).unwrap_err();
+    assert!(
+        matches!(&err, RunError::Subject(m) if m.contains("no virtual subject")),
+        "{err}"
+    );
+    assert!(!path.exists(), "a refused session leaves no journal");
+}
