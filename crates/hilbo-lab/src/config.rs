@@ -287,8 +287,9 @@ pub enum RecommendationRule {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RecommendationSpec {
-    /// `lowest-mean`, `well-measured` or `penalised`.
-    pub rule: RecommendationRule,
+    /// `lowest-mean`, `well-measured` or `penalised`; unset: see
+    /// [`RecommendationSpec::rule_for`].
+    pub rule: Option<RecommendationRule>,
     /// `well-measured`: the largest posterior sd of a candidate, as a
     /// multiple of the smallest posterior sd of an evaluated setting, in
     /// [1, 100] (default 2).
@@ -300,10 +301,28 @@ pub struct RecommendationSpec {
 impl Default for RecommendationSpec {
     fn default() -> Self {
         Self {
-            rule: RecommendationRule::LowestMean,
+            rule: None,
             sd_ratio: 2.0,
             penalty: 1.0,
         }
+    }
+}
+
+impl RecommendationSpec {
+    /// The rule a session of engine protocol `protocol` applies: the
+    /// configured one, or when none is configured `well-measured` from
+    /// protocol 3 on and `lowest-mean` (the thesis's incumbent) before, so a
+    /// journal written with an older protocol replays with the rule it was
+    /// run with (`well-measured` is the default because it never recommends
+    /// a setting much less certain than the best-measured ones without the
+    /// model's stated reason; on the population study it changed 1 of 360
+    /// recommendations, `docs/study.md`).
+    pub fn rule_for(&self, protocol: u32) -> RecommendationRule {
+        self.rule.unwrap_or(if protocol >= 3 {
+            RecommendationRule::WellMeasured
+        } else {
+            RecommendationRule::LowestMean
+        })
     }
 }
 

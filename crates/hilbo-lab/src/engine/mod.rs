@@ -91,7 +91,9 @@
 //! Since protocol 2 each evaluation's breaths are checked as a whole when
 //! it ends ([`quality`]): an implausible one raises
 //! [`AlarmKind::ImplausibleEvaluation`] naming it and why, for the
-//! operator to confirm; nothing is invalidated automatically.
+//! operator to confirm; nothing is invalidated automatically. Since
+//! protocol 3 a config without `[recommendation] rule` recommends with
+//! `well-measured` ([`recommend`]); older journals keep `lowest-mean`.
 //!
 //! Every setting in a [`Action::SetDevice`] has passed the safety guard.
 //! Proposals come from the device-feasible set (the optimiser searches
@@ -216,7 +218,11 @@ pub enum Phase {
 /// 2 adds the plausibility check at the end of every evaluation
 /// ([`AlarmKind::ImplausibleEvaluation`]); an older journal replays without
 /// it, so its alarms stay those it was run with.
-pub const PROTOCOL: u32 = 2;
+/// 3 recommends with `well-measured` when the config names no
+/// `[recommendation] rule` ([`crate::config::RecommendationSpec::rule_for`]);
+/// an older journal recommends (and validates) with `lowest-mean`, as it
+/// was run.
+pub const PROTOCOL: u32 = 3;
 
 /// Seconds of session time after which a MAP proposal computed beside the
 /// loop that has not arrived raises [`AlarmKind::ProposalLate`] (once per

@@ -320,6 +320,7 @@ impl Engine {
             &mut self.optimizer,
             &self.evaluations,
             self.config.recommendation(),
+            self.protocol,
             self.config.energy().unit(),
         )
     }

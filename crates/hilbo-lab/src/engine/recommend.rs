@@ -73,15 +73,19 @@ fn fmt_cost(c: &CostInterval, unit: &str) -> String {
     format!("{:.1} ± {:.1} {unit}", c.mean, c.sd)
 }
 
-/// The recommendation under `spec` among the told `evaluations` (in the
-/// order told, matching the optimiser's observations). `None` before the
-/// first told evaluation or if the model cannot predict.
+/// The recommendation under `spec` (its rule as a session of engine
+/// protocol `protocol` applies it, [`RecommendationSpec::rule_for`]) among
+/// the told `evaluations` (in the order told, matching the optimiser's
+/// observations). `None` before the first told evaluation or if the model
+/// cannot predict.
 pub fn recommend(
     optimizer: &mut Optimizer,
     evaluations: &[EvaluationRecord],
     spec: &RecommendationSpec,
+    protocol: u32,
     unit: &str,
 ) -> Option<Recommendation> {
+    let rule = spec.rule_for(protocol);
     // The optimiser holds the told evaluations not marked invalid.
     let told: Vec<&EvaluationRecord> = evaluations
         .iter()
@@ -114,7 +118,7 @@ pub fn recommend(
     let by_mean = |a: &&Candidate, b: &&Candidate| a.posterior.mean.total_cmp(&b.posterior.mean);
     let lowest = cands.iter().min_by(by_mean)?.clone();
     let n = cands.len();
-    let (mut ranked, rule_text): (Vec<&Candidate>, String) = match spec.rule {
+    let (mut ranked, rule_text): (Vec<&Candidate>, String) = match rule {
         RecommendationRule::LowestMean => (
             cands.iter().collect(),
             "lowest posterior mean among the evaluated settings".into(),
@@ -137,7 +141,7 @@ pub fn recommend(
             ),
         ),
     };
-    let score = |c: &Candidate| match spec.rule {
+    let score = |c: &Candidate| match rule {
         RecommendationRule::Penalised => c.posterior.mean + spec.penalty * c.posterior.sd,
         _ => c.posterior.mean,
     };
@@ -147,7 +151,7 @@ pub fn recommend(
     let mut runner_up = ranked.get(1).map(|c| (*c).clone());
     let mut reason = format!(
         "{}: {} ({}, {} breaths, evaluation {})",
-        match spec.rule {
+        match rule {
             RecommendationRule::LowestMean => "lowest-mean",
             RecommendationRule::WellMeasured => "well-measured",
             RecommendationRule::Penalised => "penalised",
@@ -157,7 +161,7 @@ pub fn recommend(
         chosen.breaths,
         chosen.evaluation
     );
-    if spec.rule == RecommendationRule::WellMeasured
+    if rule == RecommendationRule::WellMeasured
         && lowest.evaluation != chosen.evaluation
         && lowest.posterior.upper95 < chosen.posterior.mean
     {
@@ -188,7 +192,7 @@ pub fn recommend(
         ));
     }
     Some(Recommendation {
-        rule: spec.rule,
+        rule,
         reason,
         lowest_mean: (lowest.evaluation != chosen.evaluation).then_some(lowest),
         chosen,
@@ -201,7 +205,7 @@ pub fn recommend(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::{Phase, Proposer};
+    use crate::engine::{PROTOCOL, Phase, Proposer};
     use hilbo_core::Estimate;
     use hilbo_core::optimizer::OptimizerConfig;
     use hilbo_core::space::Space;
@@ -249,8 +253,11 @@ mod tests {
     #[test]
     fn lowest_mean_is_the_optimisers_incumbent() {
         let (mut opt, evals) = setup();
-        let spec = RecommendationSpec::default();
-        let r = recommend(&mut opt, &evals, &spec, "W").unwrap();
+        let spec = RecommendationSpec {
+            rule: Some(RecommendationRule::LowestMean),
+            ..RecommendationSpec::default()
+        };
+        let r = recommend(&mut opt, &evals, &spec, PROTOCOL, "W").unwrap();
         let inc = opt.incumbent().unwrap();
         assert_eq!(r.chosen.setting, inc.x);
         assert!((r.chosen.posterior.mean - inc.estimate.mean()).abs() < 1e-9);
@@ -261,13 +268,27 @@ mod tests {
     #[test]
     fn well_measured_passes_over_a_lucky_short_evaluation() {
         let (mut opt, evals) = setup();
-        let lowest = recommend(&mut opt, &evals, &RecommendationSpec::default(), "W").unwrap();
+        // Without a rule configured, a journal of protocol 2 recommends
+        // the lowest posterior mean, as it was run.
+        let lowest = recommend(&mut opt, &evals, &RecommendationSpec::default(), 2, "W").unwrap();
+        assert_eq!(lowest.rule, RecommendationRule::LowestMean);
         assert_eq!(lowest.chosen.evaluation, 6, "{}", lowest.reason);
+        // A new session's default passes over it.
+        let default = recommend(
+            &mut opt,
+            &evals,
+            &RecommendationSpec::default(),
+            PROTOCOL,
+            "W",
+        )
+        .unwrap();
+        assert_eq!(default.rule, RecommendationRule::WellMeasured);
+        assert_ne!(default.chosen.evaluation, 6, "{}", default.reason);
         let spec = RecommendationSpec {
-            rule: RecommendationRule::WellMeasured,
+            rule: Some(RecommendationRule::WellMeasured),
             ..RecommendationSpec::default()
         };
-        let r = recommend(&mut opt, &evals, &spec, "W").unwrap();
+        let r = recommend(&mut opt, &evals, &spec, PROTOCOL, "W").unwrap();
         assert_ne!(r.chosen.evaluation, 6, "{}", r.reason);
         assert_eq!(r.chosen.breaths, 45);
         assert_eq!(r.lowest_mean.as_ref().unwrap().evaluation, 6);
@@ -285,11 +306,11 @@ mod tests {
         assert!(r.reason.contains("passed over") && r.reason.contains("runner-up"));
         // Penalised with a large weight also avoids it.
         let spec = RecommendationSpec {
-            rule: RecommendationRule::Penalised,
+            rule: Some(RecommendationRule::Penalised),
             penalty: 2.0,
             ..RecommendationSpec::default()
         };
-        let r = recommend(&mut opt, &evals, &spec, "W").unwrap();
+        let r = recommend(&mut opt, &evals, &spec, PROTOCOL, "W").unwrap();
         assert_ne!(r.chosen.evaluation, 6, "{}", r.reason);
     }
 
@@ -309,11 +330,11 @@ mod tests {
             evals.push(record(i, x, *m, *sd, 10));
         }
         let spec = RecommendationSpec {
-            rule: RecommendationRule::WellMeasured,
+            rule: Some(RecommendationRule::WellMeasured),
             sd_ratio: 1.2,
             ..RecommendationSpec::default()
         };
-        let r = recommend(&mut opt, &evals, &spec, "W").unwrap();
+        let r = recommend(&mut opt, &evals, &spec, PROTOCOL, "W").unwrap();
         let p = opt.predict(&[0.9]).unwrap();
         let sd_min = (0..3)
             .map(|i| opt.predict(&evals[i].setting).unwrap().std_dev())
@@ -328,6 +349,6 @@ mod tests {
     fn nothing_told_gives_none() {
         let space = Space::from_bounds(&[(0.0, 1.0)]).unwrap();
         let mut opt = Optimizer::new(space, OptimizerConfig::default());
-        assert!(recommend(&mut opt, &[], &RecommendationSpec::default(), "W").is_none());
+        assert!(recommend(&mut opt, &[], &RecommendationSpec::default(), PROTOCOL, "W").is_none());
     }
 }
