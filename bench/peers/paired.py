@@ -38,7 +38,9 @@ configuration id without hilbo's model options), so it can be stopped and resume
 reprinted at any time. `table` prints, per folder, hilbo's and BoTorch's
 final regret (mean / median, share of trials above 1) on the trials both
 have, and the paired difference hilbo - BoTorch with a 95 % t-interval and a
-95 % percentile bootstrap interval of the mean difference. `check` verifies
+95 % percentile bootstrap interval of the mean difference; `table --regret
+design` normalises both loops of a trial by the same gap (the best
+exploration point's) and `--regret absolute` prints f(x_T) - f*. `check` verifies
 this script's benchmark functions against the dumped values and its rules
 against hand-made cases.
 """
@@ -182,16 +184,75 @@ class Rule:
         return step >= self.n
 
 
+class ReferenceModel:
+    """The reference loop's model and proposal, for `botorch_loop` and
+    `study_botorch.py`: SingleTaskGP(train_Yvar = the estimates' variances)
+    with Normalize / Standardize and BoTorch's default kernel and priors,
+    refitted at every `fit`, warm-started from the previous fit's kernel and
+    mean; LogExpectedImprovement with best_f the lowest posterior mean at the
+    observed points, optimize_acqf with 5 restarts and 256 raw samples."""
+
+    def __init__(self, bounds):
+        import torch
+
+        self.torch = torch
+        self.box = bounds
+        self.bounds = torch.tensor(bounds, dtype=torch.float64).T
+        self.prev = None
+        self.model = None
+
+    def fit(self, xs, ys, vs):
+        """Fit to the observations; returns (index, mean, variance) of the
+        observed point of lowest posterior mean (no observation noise)."""
+        from botorch.fit import fit_gpytorch_mll
+        from botorch.models import SingleTaskGP
+        from botorch.models.transforms.input import Normalize
+        from botorch.models.transforms.outcome import Standardize
+        from gpytorch.mlls import ExactMarginalLogLikelihood
+
+        torch = self.torch
+        tx = torch.tensor(xs, dtype=torch.float64)
+        ty = torch.tensor(ys, dtype=torch.float64).unsqueeze(-1)
+        tv = torch.tensor(vs, dtype=torch.float64).unsqueeze(-1)
+        model = SingleTaskGP(
+            tx,
+            ty,
+            train_Yvar=tv,
+            input_transform=Normalize(d=self.bounds.shape[1], bounds=self.bounds),
+            outcome_transform=Standardize(m=1),
+        )
+        if self.prev is not None:
+            model.covar_module.load_state_dict(self.prev[0])
+            model.mean_module.load_state_dict(self.prev[1])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            fit_gpytorch_mll(ExactMarginalLogLikelihood(model.likelihood, model))
+        self.prev = (model.covar_module.state_dict(), model.mean_module.state_dict())
+        model.eval()
+        with torch.no_grad():
+            post = model.posterior(tx)
+            means = post.mean.squeeze(-1)
+            variances = post.variance.squeeze(-1)
+        self.model = model
+        i = int(torch.argmin(means))
+        return i, float(means[i]), float(variances[i])
+
+    def propose(self, best_f):
+        """The maximiser of log-EI below `best_f` (clipped to the box)."""
+        from botorch.acquisition import LogExpectedImprovement
+        from botorch.optim import optimize_acqf
+
+        acq = LogExpectedImprovement(self.model, best_f=best_f, maximize=False)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cand, _ = optimize_acqf(acq, bounds=self.bounds, q=1, num_restarts=5, raw_samples=256)
+        x = [float(v) for v in cand.squeeze(0)]
+        return [min(max(v, lo), hi) for v, (lo, hi) in zip(x, self.box)]
+
+
 def botorch_loop(dump):
     """One trial of the reference loop; returns its result record."""
     import torch
-    from botorch.acquisition import LogExpectedImprovement
-    from botorch.fit import fit_gpytorch_mll
-    from botorch.models import SingleTaskGP
-    from botorch.models.transforms.input import Normalize
-    from botorch.models.transforms.outcome import Standardize
-    from botorch.optim import optimize_acqf
-    from gpytorch.mlls import ExactMarginalLogLikelihood
 
     torch.manual_seed(dump["seed"] % (2**31))
     f = FUNCTIONS[dump["function"]]
@@ -200,10 +261,9 @@ def botorch_loop(dump):
     noise = dump["noise"]
     n = dump["max_measurements"]
     budget = dump["budget"]
-    d = len(dump["bounds"])
-    bounds = torch.tensor(dump["bounds"], dtype=torch.float64).T
     kf = Kalman(dump["kalman"])
     rule = Rule(dump["rule"])
+    reference = ReferenceModel(dump["bounds"])
 
     xs, ys, vs = [], [], []
     k = 0
@@ -217,35 +277,10 @@ def botorch_loop(dump):
         ys.append(mu)
         vs.append(var)
 
-    state = {"prev": None}
-
     def fit():
-        tx = torch.tensor(xs, dtype=torch.float64)
-        ty = torch.tensor(ys, dtype=torch.float64).unsqueeze(-1)
-        tv = torch.tensor(vs, dtype=torch.float64).unsqueeze(-1)
-        model = SingleTaskGP(
-            tx,
-            ty,
-            train_Yvar=tv,
-            input_transform=Normalize(d=d, bounds=bounds),
-            outcome_transform=Standardize(m=1),
-        )
-        if state["prev"] is not None:
-            model.covar_module.load_state_dict(state["prev"][0])
-            model.mean_module.load_state_dict(state["prev"][1])
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            fit_gpytorch_mll(ExactMarginalLogLikelihood(model.likelihood, model))
-        state["prev"] = (model.covar_module.state_dict(), model.mean_module.state_dict())
-        model.eval()
-        with torch.no_grad():
-            post = model.posterior(tx)
-            means = post.mean.squeeze(-1)
-            variances = post.variance.squeeze(-1)
-        i = int(torch.argmin(means))
-        return model, i, float(means[i]), float(variances[i])
+        return reference.fit(xs, ys, vs)
 
-    model, inc, mu_inc, var_inc = fit()
+    inc, mu_inc, var_inc = fit()
     gap = f(xs[inc]) - fmin
 
     def regret(i):
@@ -257,12 +292,7 @@ def botorch_loop(dump):
     used = 0
     remaining = budget - k
     while used < remaining:
-        acq = LogExpectedImprovement(model, best_f=mu_inc, maximize=False)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            cand, _ = optimize_acqf(acq, bounds=bounds, q=1, num_restarts=5, raw_samples=256)
-        x = [float(v) for v in cand.squeeze(0)]
-        x = [min(max(v, lo), hi) for v, (lo, hi) in zip(x, dump["bounds"])]
+        x = reference.propose(mu_inc)
         fx = f(x)
         kf.reset()
         rule.start()
@@ -280,7 +310,7 @@ def botorch_loop(dump):
         xs.append(x)
         ys.append(mu)
         vs.append(var)
-        model, inc, mu_inc, var_inc = fit()
+        inc, mu_inc, var_inc = fit()
         y = regret(inc)
     return {
         "cell": dump["cell"],
@@ -363,8 +393,32 @@ def paired_summary(a, b, seed=0, reps=5000):
     return mean, half, (lo, hi)
 
 
+def rescale(dump, result, kind):
+    """A trial's final regret under the table's normalisation.
+
+    - `incumbent` (the thesis's eq 3.10): (f(x_T) - f*) / (f(x_0) - f*), x_0
+      the loop's own incumbent after exploration. The denominator depends on
+      the loop's model: two loops that end at the same point can differ by
+      orders of magnitude when one model's x_0 happens to be the best design
+      point and that point is close to f*.
+    - `design`: (f(x_T) - f*) / (min_i f(design_i) - f*), the same
+      denominator for both loops of a trial (the best exploration point's
+      gap), so a paired difference compares where the loops end.
+    - `absolute`: f(x_T) - f*.
+    """
+    y, gap = result["final_regret"], result["initial_gap"]
+    absolute = y * gap if gap > 0 else 0.0
+    if kind == "incumbent":
+        return y
+    if kind == "absolute":
+        return absolute
+    best = min(dump["design_values"]) - dump["minimum"]
+    return absolute / best if best > 0 else 0.0
+
+
 def cmd_table(args):
     results = pathlib.Path(args.results)
+    print(f"final regret, normalised by: {args.regret}")
     print(
         "| configuration | trials | hilbo mean / median (> 1) | BoTorch mean / median (> 1) "
         "| hilbo - BoTorch, mean [t 95 %] | bootstrap 95 % | hilbo / BoTorch ev. |"
@@ -380,8 +434,8 @@ def cmd_table(args):
             if not r.exists():
                 continue
             res = json.loads(r.read_text())
-            hil.append(dump["hilbo"]["final_regret"])
-            bot.append(res["final_regret"])
+            hil.append(rescale(dump, dump["hilbo"], args.regret))
+            bot.append(rescale(dump, res, args.regret))
             hev.append(dump["hilbo"]["evaluations"])
             bev.append(res["evaluations"])
         if not hil:
@@ -438,6 +492,13 @@ def main():
     r.add_argument("--max-seconds", type=float, default=0.0)
     r.add_argument("dumps", nargs="+")
     t = sub.add_parser("table")
+    t.add_argument(
+        "--regret",
+        choices=["incumbent", "design", "absolute"],
+        default="incumbent",
+        help="normalisation of the final regret (see `rescale`): the loop's own incumbent "
+        "after exploration (thesis), the best exploration point (common to both loops), or none",
+    )
     t.add_argument("results")
     t.add_argument("dumps", nargs="+")
     c = sub.add_parser("check")

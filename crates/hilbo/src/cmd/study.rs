@@ -78,7 +78,9 @@ use hilbo_sim::study::{DEFAULT_RESAMPLES, Described, describe, paired};
 
 use crate::output::print_json;
 
+mod external;
 mod priors;
+use external::ExternalProposer;
 use priors::{Contrast, check_without_prior, member_priors, parse_contrast, prior_kind};
 
 /// Arguments of `hilbo study`.
@@ -89,10 +91,17 @@ pub struct Args {
     subjects: String,
     /// A built-in configuration: `default`, `fixed-window` (the default with
     /// the fixed window), `earlier-studies` (fixed 2-minute windows,
-    /// least squares, outside the engine) or `cmaes` (the CMA-ES protocol
-    /// through the engine, `[optimiser] kind = "cmaes"`). Repeatable.
+    /// least squares, outside the engine), `earlier-studies-external` (the
+    /// same protocol with the proposals of `--proposer`) or `cmaes` (the
+    /// CMA-ES protocol through the engine, `[optimiser] kind = "cmaes"`).
+    /// Repeatable.
     #[arg(long)]
     variant: Vec<String>,
+    /// The program that proposes the settings of `earlier-studies-external`
+    /// (run with `sh -c`, once per session; JSON lines on stdin and stdout,
+    /// see `docs/study.md`), e.g. `python bench/peers/study_botorch.py`.
+    #[arg(long, value_name = "CMD")]
+    proposer: Option<String>,
     /// An experiment config (TOML), as `FILE` or `LABEL=FILE`. Repeatable.
     /// Its seed and budget are replaced per session, its validation phase
     /// is dropped.
@@ -158,8 +167,9 @@ pub struct Args {
 enum Protocol {
     /// Through the engine.
     Engine(Box<ExperimentConfig>),
-    /// The earlier studies' protocol, outside the engine.
-    EarlierStudies(Box<ExperimentConfig>),
+    /// The earlier studies' protocol, outside the engine, with hilbo's MAP
+    /// proposals or (`Some`) those of an external program.
+    EarlierStudies(Box<ExperimentConfig>, Option<String>),
 }
 
 #[derive(Debug, Clone)]
@@ -168,7 +178,7 @@ struct Variant {
     protocol: Protocol,
 }
 
-fn builtin(name: &str) -> anyhow::Result<Protocol> {
+fn builtin(name: &str, proposer: Option<&String>) -> anyhow::Result<Protocol> {
     Ok(match name {
         "default" => Protocol::Engine(Box::default()),
         "fixed-window" => {
@@ -176,7 +186,11 @@ fn builtin(name: &str) -> anyhow::Result<Protocol> {
             c.stopping.rule = RuleKind::Fixed;
             Protocol::Engine(Box::new(c))
         }
-        "earlier-studies" => Protocol::EarlierStudies(Box::default()),
+        "earlier-studies" => Protocol::EarlierStudies(Box::default(), None),
+        "earlier-studies-external" => match proposer {
+            Some(cmd) => Protocol::EarlierStudies(Box::default(), Some(cmd.clone())),
+            None => bail!("--variant earlier-studies-external needs --proposer CMD"),
+        },
         "cmaes" => {
             let mut c = ExperimentConfig::default();
             c.optimiser.kind = hilbo_lab::config::OptimiserKind::Cmaes;
@@ -184,7 +198,7 @@ fn builtin(name: &str) -> anyhow::Result<Protocol> {
         }
         other => {
             bail!(
-                "unknown --variant {other:?}: use default, fixed-window, earlier-studies or cmaes"
+                "unknown --variant {other:?}: use default, fixed-window, earlier-studies, earlier-studies-external or cmaes"
             )
         }
     })
@@ -195,7 +209,7 @@ fn variants(args: &Args) -> anyhow::Result<Vec<Variant>> {
     for name in &args.variant {
         out.push(Variant {
             label: name.clone(),
-            protocol: builtin(name)?,
+            protocol: builtin(name, args.proposer.as_ref())?,
         });
     }
     for spec in &args.config {
@@ -224,7 +238,7 @@ fn variants(args: &Args) -> anyhow::Result<Vec<Variant>> {
         for name in ["default", "fixed-window"] {
             out.push(Variant {
                 label: name.into(),
-                protocol: builtin(name)?,
+                protocol: builtin(name, args.proposer.as_ref())?,
             });
         }
     }
@@ -444,12 +458,22 @@ fn run_engine(
     })
 }
 
+/// Where the earlier studies' protocol gets its settings.
+enum Proposals {
+    /// hilbo's GP optimiser with MAP hyperparameters.
+    Map(Box<Optimizer>),
+    /// Another program (`--proposer`).
+    External(ExternalProposer),
+}
+
 /// The earlier studies' protocol on `member`: the exploration design of
 /// `base`, 2-minute windows, the fixed-tau least-squares estimate, MAP
-/// proposals, the incumbent recommended.
+/// proposals (or those of the program `proposer`), the incumbent
+/// recommended.
 fn run_earlier_studies(
     label: &str,
     base: &ExperimentConfig,
+    proposer: Option<&str>,
     member: &Member,
     budget: f64,
     space: &Space,
@@ -459,13 +483,19 @@ fn run_earlier_studies(
     let checked = config.check()?;
     let energy = *checked.energy();
     let mut stream = stream_of(member);
-    let mut optimizer = Optimizer::new(space.clone(), checked.optimizer_params().clone().check()?);
+    let mut proposals = match proposer {
+        None => Proposals::Map(Box::new(Optimizer::new(
+            space.clone(),
+            checked.optimizer_params().clone().check()?,
+        ))),
+        Some(cmd) => Proposals::External(ExternalProposer::spawn(cmd, member.session_seed)?),
+    };
     let mut ls = FixedTauLeastSquares::new(LeastSquaresConfig::default())?;
     let mut t = 0.0;
     let mut measure = |x: &[f64],
                        t: &mut f64,
                        stream: &mut VirtualBreaths,
-                       opt: &mut Optimizer|
+                       proposals: &mut Proposals|
      -> anyhow::Result<()> {
         let command = DeviceCommand::Assist(ProfileParams::from_slice(x)?);
         stream.set_setting(*t, command.setting().as_deref());
@@ -478,12 +508,16 @@ fn run_earlier_studies(
         }
         *t = start + WINDOW_S;
         if let Some(e) = ls.estimate() {
-            opt.tell(x, e.mean(), e.variance().max(1e-9))?;
+            let variance = e.variance().max(1e-9);
+            match proposals {
+                Proposals::Map(opt) => opt.tell(x, e.mean(), variance)?,
+                Proposals::External(p) => p.tell(x, e.mean(), variance),
+            }
         }
         Ok(())
     };
     for x in checked.exploration() {
-        measure(x, &mut t, &mut stream, &mut optimizer)?;
+        measure(x, &mut t, &mut stream, &mut proposals)?;
     }
     // The break: zero assistance.
     stream.set_setting(t, None);
@@ -493,12 +527,19 @@ fn run_earlier_studies(
     }
     let end = t + budget * 60.0;
     let mut evaluations = 0;
+    let accept = |x: &[f64]| checked.feasible(x);
     while t + WINDOW_S <= end + 1e-9 {
-        let x = optimizer.ask()?.x;
-        measure(&x, &mut t, &mut stream, &mut optimizer)?;
+        let x = match &mut proposals {
+            Proposals::Map(opt) => opt.ask()?.x,
+            Proposals::External(p) => p.ask("next", checked.search_space(), accept)?,
+        };
+        measure(&x, &mut t, &mut stream, &mut proposals)?;
         evaluations += 1;
     }
-    let recommended = optimizer.incumbent().ok().map(|i| i.x);
+    let recommended = match &mut proposals {
+        Proposals::Map(opt) => opt.incumbent().ok().map(|i| i.x),
+        Proposals::External(p) => Some(p.ask("best", checked.search_space(), accept)?),
+    };
     let share = match &recommended {
         Some(x) => member.subject.share_of_reduction(x)?,
         None => 0.0,
@@ -706,13 +747,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let space = {
         let base = match &variants[0].protocol {
-            Protocol::Engine(c) | Protocol::EarlierStudies(c) => c,
+            Protocol::Engine(c) | Protocol::EarlierStudies(c, _) => c,
         };
         check_without_prior(base)?.space().clone()
     };
     for v in &variants {
         let c = match &v.protocol {
-            Protocol::Engine(c) | Protocol::EarlierStudies(c) => c,
+            Protocol::Engine(c) | Protocol::EarlierStudies(c, _) => c,
         };
         if check_without_prior(c)?.space() != &space {
             bail!(
@@ -781,7 +822,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     Protocol::Engine(c) => {
                         run_engine(&v.label, c, m, *b, &space, prior_of(v, m).as_ref())
                     }
-                    Protocol::EarlierStudies(c) => run_earlier_studies(&v.label, c, m, *b, &space),
+                    Protocol::EarlierStudies(c, proposer) => {
+                        run_earlier_studies(&v.label, c, proposer.as_deref(), m, *b, &space)
+                    }
                 }
                 .map(|mut s| {
                     s.replicate = *rep;
