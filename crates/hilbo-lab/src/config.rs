@@ -783,6 +783,10 @@ impl ExperimentConfig {
             None => None,
             Some(p) => Some(check_prior(p, &self, guard.search_space())?),
         };
+        let mut exploration = exploration;
+        if let (Some(spec), Some(fitted)) = (&self.prior, &prior) {
+            guide_exploration(spec, fitted, &self, &guard, &mut exploration)?;
+        }
         Ok(CheckedExperiment {
             raw: self,
             space,
@@ -838,6 +842,45 @@ fn check_prior(
         ));
     }
     Ok(fitted.clone())
+}
+
+/// `[prior] guided = K`: the last `K` of the `exploration = n` points
+/// replaced by the prior's ([`crate::prior::guided_points`]); `K` in `0..n`,
+/// and only with a count (an explicit list is the operator's own design).
+fn guide_exploration(
+    spec: &crate::prior::PriorSpec,
+    fitted: &hilbo_core::transfer::PopulationPrior,
+    config: &ExperimentConfig,
+    guard: &SafetyGuard,
+    exploration: &mut [Vec<f64>],
+) -> Result<(), ConfigError> {
+    let k = spec.guided;
+    if k == 0 {
+        return Ok(());
+    }
+    let ExplorationSpec::Count(n) = config.exploration else {
+        return Err(bad(
+            "prior.guided",
+            k,
+            "0 with an explicit exploration list (guided points replace Sobol points of exploration = n)",
+        ));
+    };
+    if k >= n {
+        return Err(bad(
+            "prior.guided",
+            k,
+            format!("in 0..{n} (exploration = {n}: at least one Sobol point stays)"),
+        ));
+    }
+    let points = crate::prior::guided_points(fitted, guard.search_space(), k, config.seed, |x| {
+        guard.accepts(x)
+    })
+    .map_err(|e| bad("prior.guided", k, e.to_string()))?;
+    let start = exploration.len() - points.len();
+    for (slot, x) in exploration[start..].iter_mut().zip(points) {
+        *slot = x;
+    }
+    Ok(())
 }
 
 /// `n` exploration points in the feasible set of `guard` (see the module

@@ -7,7 +7,19 @@
 //! from = ["p01.sqlite", "p02.sqlite", "p03.sqlite"]
 //! weight_mean = 1.0   # prior mean of the weight s, in [0, 3]
 //! weight_sd = 0.5     # its prior sd, in (0, 10]
+//! guided = 0          # exploration points placed by the prior, in 0..exploration
 //! ```
+//!
+//! `guided = K` replaces the last `K` of the `exploration = n` Sobol points
+//! by settings the population prior rates best ([`guided_points`]): the
+//! feasible point of lowest prior mean `p(u)` among 4096 scrambled Sobol
+//! candidates of the session's seed, then greedily the next lowest at a
+//! unit-cube distance of at least [`GUIDED_SEPARATION`] from every point
+//! already chosen, so they sample the population's valley rather than one
+//! spot. The first `n - K` points stay a space-filling design, so a person
+//! unlike the population is still measured across the box. The design is a
+//! function of the journaled prior and the seed: a resume and a replay
+//! plan the same exploration.
 //!
 //! Every evaluation an earlier session told its optimiser (exploration and
 //! optimisation, with an estimate) enters the prior, as its setting in the
@@ -45,6 +57,9 @@ pub struct PriorSpec {
     pub weight_mean: f64,
     /// Prior sd of the weight, in `(0, 10]` (default 0.5).
     pub weight_sd: f64,
+    /// Exploration points placed by the prior, in `0..n` for `exploration =
+    /// n` (default 0: a Sobol design).
+    pub guided: usize,
     /// The prior fitted from `from` when the session was created (written
     /// by [`PriorSpec::load`]; kept in the journal's config).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -58,6 +73,7 @@ impl Default for PriorSpec {
             from: Vec::new(),
             weight_mean: d.weight_mean,
             weight_sd: d.weight_sd,
+            guided: 0,
             fitted: None,
         }
     }
@@ -83,6 +99,68 @@ pub enum PriorError {
     #[error("prior: {0}")]
     Fit(#[from] hilbo_core::transfer::TransferError),
 }
+
+/// The smallest unit-cube distance between two guided exploration points.
+pub const GUIDED_SEPARATION: f64 = 0.25;
+
+/// Candidates searched for the guided exploration points.
+const GUIDED_CANDIDATES: usize = 4096;
+
+/// `k` settings of `space` (the search space) that `prior` rates best,
+/// each accepted by `accepts` (the device guard) and at least
+/// [`GUIDED_SEPARATION`] apart in the unit cube (see the module
+/// documentation); fewer if the candidates run out.
+///
+/// # Errors
+/// A prior that cannot be evaluated, or a candidate outside the space.
+pub fn guided_points(
+    prior: &PopulationPrior,
+    space: &Space,
+    k: usize,
+    seed: u64,
+    accepts: impl Fn(&[f64]) -> bool,
+) -> Result<Vec<Vec<f64>>, PriorError> {
+    let mean = hilbo_core::transfer::PriorMean::new(prior.clone())?;
+    let mut rated = Vec::with_capacity(GUIDED_CANDIDATES);
+    for u in hilbo_core::design::sobol(GUIDED_CANDIDATES, space.dim(), seed ^ GUIDED_SEED_MIX) {
+        let x = space.from_unit(&u).map_err(|e| {
+            PriorError::Config(ConfigError::Field {
+                field: "prior.guided".into(),
+                value: format!("{u:?}"),
+                allowed: e.to_string(),
+            })
+        })?;
+        if accepts(&x) {
+            let v = mean
+                .value(&u)
+                .map_err(hilbo_core::transfer::TransferError::Gp)?;
+            rated.push((v, u, x));
+        }
+    }
+    rated.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut chosen: Vec<(Vec<f64>, Vec<f64>)> = Vec::with_capacity(k);
+    for (_, u, x) in rated {
+        if chosen.len() == k {
+            break;
+        }
+        let far = chosen.iter().all(|(c, _)| {
+            c.iter()
+                .zip(&u)
+                .map(|(a, b)| (a - b).powi(2))
+                .sum::<f64>()
+                .sqrt()
+                >= GUIDED_SEPARATION
+        });
+        if far {
+            chosen.push((u, x));
+        }
+    }
+    Ok(chosen.into_iter().map(|(_, x)| x).collect())
+}
+
+/// Mixed into the seed of the guided points' candidates, so they are not
+/// the exploration design's own Sobol points.
+const GUIDED_SEED_MIX: u64 = 0x4755_4944_4544_0001;
 
 impl PriorSpec {
     /// The weight prior and the fit's seed.

@@ -159,3 +159,75 @@ fn bad_journals_and_fields_are_named() {
     let e = c.check().unwrap_err().to_string();
     assert!(e.contains("mcmc"), "{e}");
 }
+
+/// A prior from two earlier people whose costs are one bowl around
+/// `u = 0.7` in every unit-cube coordinate of the search space.
+fn bowl_prior(dim: usize) -> PopulationPrior {
+    let subjects: Vec<PriorSubject> = (0..2u64)
+        .map(|k| {
+            let x = hilbo_core::design::sobol(40, dim, 100 + k);
+            let mean = x
+                .iter()
+                .map(|u| 300.0 + 400.0 * u.iter().map(|v| (v - 0.7).powi(2)).sum::<f64>())
+                .collect();
+            PriorSubject {
+                label: format!("p{k}"),
+                variance: vec![4.0; x.len()],
+                x,
+                mean,
+            }
+        })
+        .collect();
+    PopulationPrior::fit(&subjects, dim, PriorSettings::default()).unwrap()
+}
+
+/// `guided = K` replaces the last K Sobol points by the prior's best
+/// settings, apart from each other and accepted by the guard; K must leave
+/// a Sobol point and needs `exploration = n`.
+#[test]
+fn guided_exploration_points_come_from_the_prior() {
+    let plain = short(5).check().unwrap();
+    let space = plain.search_space().clone();
+    let fitted = bowl_prior(space.dim());
+    let with = |guided: usize, exploration: ExplorationSpec| {
+        let mut c = short(5);
+        c.exploration = exploration;
+        c.prior = Some(PriorSpec {
+            guided,
+            fitted: Some(fitted.clone()),
+            ..PriorSpec::default()
+        });
+        c.check()
+    };
+    let guided = with(2, ExplorationSpec::Count(4)).unwrap();
+    let (a, b) = (plain.exploration(), guided.exploration());
+    assert_eq!(a.len(), 4);
+    assert_eq!(b.len(), 4);
+    assert_eq!(a[..2], b[..2], "the first points stay the Sobol design");
+    let unit: Vec<Vec<f64>> = b[2..].iter().map(|x| space.to_unit(x).unwrap()).collect();
+    let dist = |u: &[f64]| u.iter().map(|v| (v - 0.7).powi(2)).sum::<f64>().sqrt();
+    for (x, u) in b[2..].iter().zip(&unit) {
+        assert!(guided.guard().accepts(x), "{x:?}");
+        // Nearer the bowl's bottom than any of the design's own points.
+        assert!(
+            a.iter().all(|y| dist(u) < dist(&space.to_unit(y).unwrap())),
+            "{u:?}"
+        );
+    }
+    let apart = unit[0]
+        .iter()
+        .zip(&unit[1])
+        .map(|(p, q)| (p - q).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(apart >= crate::prior::GUIDED_SEPARATION, "{apart}");
+    // The same config plans the same exploration (a resume, a replay).
+    assert_eq!(with(2, ExplorationSpec::Count(4)).unwrap().exploration(), b);
+
+    let e = with(4, ExplorationSpec::Count(4)).unwrap_err().to_string();
+    assert!(e.contains("prior.guided") && e.contains("0..4"), "{e}");
+    let list = ExplorationSpec::List(a.to_vec());
+    let e = with(1, list.clone()).unwrap_err().to_string();
+    assert!(e.contains("prior.guided") && e.contains("explicit"), "{e}");
+    with(0, list).unwrap();
+}
