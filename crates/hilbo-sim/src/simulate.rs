@@ -24,7 +24,9 @@
 //!    [`ScalarKalmanConfig::simulation`]).
 //! 3. **Stopping.** After every measurement `t` of an evaluation the rule
 //!    compares the filter's `N(mu_t, sigma_t^2)` with the GP's incumbent
-//!    `N(mu*, sigma*^2)` (the observed point of lowest posterior mean). At a
+//!    `N(mu*, sigma*^2)` (the observed point of lowest posterior mean), with
+//!    the decide step the live engine and its what-if replay use
+//!    ([`hilbo_core::stopping::decide_breath`], without a time cap). At a
 //!    stop (or after `N` measurements) the optimiser is told
 //!    `(x, mu_t, sigma_t^2)` and asked for the next point.
 //! 4. **Budget.** The trial ends after `B` measurements in all (default
@@ -100,7 +102,7 @@ use hilbo_core::mcmc::{McmcConfig, McmcError, compute_fully_bayesian};
 use hilbo_core::optimizer::{Optimizer, OptimizerError, OptimizerParams};
 use hilbo_core::stopping::{
     CheckedRuleConfig, ExplorationTraces, FixedConfig, GittinsCache, GittinsConfig, GittinsRule,
-    OffsetConfig, RuleConfig, RuleKind, StopReason, StoppingError, StoppingRule,
+    OffsetConfig, RuleConfig, RuleKind, StopReason, StoppingError, StoppingRule, decide_breath,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -136,6 +138,10 @@ pub enum SimulationError {
     /// The stopping rule could not be configured or built.
     #[error("stopping rule: {0}")]
     Stopping(#[from] StoppingError),
+    /// The stopping rule could not decide a measurement (the error of
+    /// [`hilbo_core::stopping::decide_breath`]).
+    #[error("stopping rule: {0}")]
+    Decision(String),
     /// The optimiser failed.
     #[error("optimiser: {0}")]
     Optimizer(#[from] OptimizerError),
@@ -787,15 +793,27 @@ pub fn run_trial(
         let (estimate, end) = loop {
             step += 1;
             let e: Estimate = kf.update(step as f64, next_z(fx)?)?;
-            let decision = rule.decide(step, &e, &incumbent_estimate)?;
+            // The decide step every loop shares; a simulation has no clock
+            // (no time cap), and its budget is its own.
+            let decision = decide_breath(
+                &mut rule,
+                step,
+                &e,
+                Some(&incumbent_estimate),
+                0.0,
+                f64::INFINITY,
+            );
+            if let Some(error) = decision.error {
+                return Err(SimulationError::Decision(error));
+            }
             let budget_left = regret.len() + 1 < remaining;
-            if decision.is_stop() || !budget_left {
-                let end = if step >= n {
-                    StopReason::MaximumLength
-                } else if decision.is_stop() {
-                    StopReason::ThresholdCrossed
-                } else {
-                    StopReason::Budget
+            if decision.stop.is_some() || !budget_left {
+                // The N-th measurement ends the evaluation in full, even
+                // when the threshold is crossed there too.
+                let end = match decision.stop {
+                    _ if step >= n => StopReason::MaximumLength,
+                    Some(reason) => reason,
+                    None => StopReason::Budget,
                 };
                 break (e, end);
             }
