@@ -11,9 +11,16 @@
 //!           m_k = c + (m_{k-1} - c) exp(-(t_k - t_{k-1}) / tau)   exact between breaths
 //! c(x, t) = VirtualSubject::steady_state_cost(x, t)               the setting the device holds;
 //!           zero assistance: F = 0, so c = C_0 D(t)                (no_assistance_cost with drift)
-//! P_k     = m_k (1 + cv e_k),  e_k ~ N(0, 1),  cv = 0.15          per-breath noise
-//! RER_k   = 0.85 + 0.02 e'_k;  (VO2, VCO2) = gases_for_power(P_k, RER_k)
+//! P_k     = max(m_k (1 + cv e_k), 0.05 m_k),  e_k ~ N(0, 1),  cv = 0.15   per-breath noise
+//! RER_k   = clamp(0.85 + 0.02 e'_k, 0.7, 1.0);  (VO2, VCO2) = gases_for_power(P_k, RER_k)
 //! ```
+//!
+//! Stream `k` draws `t_k`'s interval, then `e_k`, then `e'_k`; the breath
+//! itself (noise, RER, gases) is drawn by the core's
+//! [`hilbo_core::estimate::BreathDraw::breath_at`] with the Gaussian law
+//! ([`BreathNoise::Gaussian`]; the module doc of
+//! [`hilbo_core::estimate::synth`] says why the core's single-condition
+//! generator keeps a log-normal law).
 //!
 //! The device command history enters through
 //! [`BreathStream::set_setting`] (called by the session runner with each
@@ -27,9 +34,8 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 
-use hilbo_core::estimate::{Breath, BreathStream, EnergyEquation};
+use hilbo_core::estimate::{Breath, BreathDraw, BreathNoise, BreathStream, EnergyEquation};
 use hilbo_core::space::Space;
 
 use crate::subject::{SubjectError, VirtualSubject};
@@ -158,15 +164,22 @@ impl BreathStream for VirtualBreaths {
         let t = self.next_time;
         self.integrate_to(t);
         let mut rng = self.rng(k);
+        // The stream's first draw is this breath's interval (see
+        // `interval`), already taken.
         let _interval_draw: f64 = rng.random();
-        let e: f64 = StandardNormal.sample(&mut rng);
-        let e2: f64 = StandardNormal.sample(&mut rng);
-        let power = (self.state_m * (1.0 + self.config.noise_cv * e)).max(0.05 * self.state_m);
-        let rer = (self.config.rer + 0.02 * e2).clamp(0.7, 1.0);
-        let (vo2, vco2) = self.energy.gases_for_power(power, rer);
+        let draw = BreathDraw {
+            noise: BreathNoise::Gaussian {
+                cv: self.config.noise_cv,
+            },
+            rer: self.config.rer,
+            rer_sd: 0.02,
+            rer_max: 1.0,
+            energy: self.energy,
+        };
+        let breath = draw.breath_at(t, self.state_m, &mut rng);
         self.next_index += 1;
         self.next_time = t + self.interval(self.next_index);
-        Breath::new(t, vo2, vco2)
+        breath
     }
 }
 
@@ -186,6 +199,72 @@ pub fn default_stream(seed: u64, space: &Space) -> Result<Box<dyn BreathStream>,
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `(time, power, VO2, VCO2)` of the first breaths of seed 5, the
+    /// optimum set at 10 s, as the stream has always drawn them (Gaussian
+    /// noise held above 5 %, RER clamped at 1.0): the time exactly, the rest
+    /// to a relative 1e-12 (`exp` and `ln` may differ in the last bit
+    /// between platforms).
+    #[test]
+    fn the_first_breaths_of_a_seed_are_pinned() {
+        let space = crate::subject::tests::space();
+        let mut s = VirtualBreaths::new(VirtualConfig::new(5), &space).unwrap();
+        let x = s.subject().optimum().to_vec();
+        s.set_setting(10.0, Some(&x));
+        let e = EnergyEquation::default();
+        let rows: Vec<[f64; 4]> = (0..PINNED.len())
+            .map(|_| {
+                let b = s.next_breath();
+                let p = e.power(b.vo2_ml_min, b.vco2_ml_min);
+                [b.time_s, p, b.vo2_ml_min, b.vco2_ml_min]
+            })
+            .collect();
+        for (row, w) in rows.iter().zip(&PINNED) {
+            assert_eq!(row[0], w[0], "time {row:?} {w:?}");
+            for (a, b) in row[1..].iter().zip(&w[1..]) {
+                assert!((a - b).abs() <= 1e-12 * b.abs(), "{row:?} {w:?}");
+            }
+        }
+    }
+
+    const PINNED: [[f64; 4]; 6] = [
+        [
+            2.215763538962937,
+            276.46151047365146,
+            814.0382940506178,
+            685.3515993480815,
+        ],
+        [
+            4.961871066804925,
+            303.6173453320777,
+            891.0882079333265,
+            763.369896317097,
+        ],
+        [
+            7.3367860758080425,
+            352.72281248186505,
+            1033.7961387336584,
+            892.0241172301214,
+        ],
+        [
+            10.26200359524231,
+            290.4223349870756,
+            853.3297746553172,
+            726.6369036450945,
+        ],
+        [
+            13.25353274370407,
+            317.9012503177021,
+            939.9000251333104,
+            773.954013825242,
+        ],
+        [
+            15.773853835704347,
+            383.6006735874651,
+            1135.4222539541656,
+            929.2105198864399,
+        ],
+    ];
 
     #[test]
     fn deterministic_and_first_order() {

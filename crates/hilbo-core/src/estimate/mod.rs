@@ -83,7 +83,7 @@ pub use error::EstimatorError;
 pub use kalman::{ScalarKalman, ScalarKalmanConfig};
 pub use metabolic::{MetabolicUkf, MetabolicUkfConfig, UkfForm};
 pub use quality::{BreathFilter, BreathFilterConfig, QualityReport, RejectReason, Verdict};
-pub use synth::{BreathStream, SyntheticConfig, synthetic_breaths};
+pub use synth::{BreathDraw, BreathNoise, BreathStream, SyntheticConfig, synthetic_breaths};
 pub use tune::{Recording, TuneConfig, TuneResult, tune};
 
 use crate::Estimate;
