@@ -6,24 +6,18 @@
 //! a message. `HILBO_DASHBOARD_SCREENSHOT=FILE.png` saves a screenshot of the
 //! page mid-session (how `docs/dashboard.png` is made).
 
+mod common;
+
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use fantoccini::{ClientBuilder, Locator};
 
-/// Ends a child process when the test ends, whatever happened.
-struct Reap(Child);
-
-impl Drop for Reap {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
+use common::{Reap, wait_exit};
 
 fn which(names: &[&str]) -> Option<PathBuf> {
     let path = std::env::var_os("PATH").unwrap_or_default();
@@ -391,17 +385,7 @@ fn the_dashboard_in_a_real_browser() {
     });
     drop(driver);
     // `hilbo run` exits by itself after the session (no terminal on stdin).
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(s) = session.0.try_wait().unwrap() {
-            break s;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "hilbo run did not exit"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let status = wait_exit(&mut session.0, Duration::from_secs(60), "hilbo run exits");
     assert!(status.success());
     check_journal(&journal);
 }

@@ -12,15 +12,7 @@ use std::time::{Duration, Instant};
 
 use hilbo_lab::journal::Journal;
 
-/// Ends the child process when the test ends, whatever happened.
-struct Reap(std::process::Child);
-
-impl Drop for Reap {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
+use common::{Reap, wait_exit};
 
 const CONFIG: &str = r#"
 seed = 8
@@ -255,17 +247,7 @@ fn only_the_pages_own_requests_control_the_session() {
     let (status, text) = post(port, &host, &[json.clone(), bearer.clone()], stop);
     assert_eq!(status, 202, "{text}");
 
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(s) = session.0.try_wait().unwrap() {
-            break s;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(60),
-            "hilbo run did not stop"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = wait_exit(&mut session.0, Duration::from_secs(60), "hilbo run stops");
     assert!(status.success());
     // Only the two accepted commands reached the session.
     let j = Journal::open_read_only(dir.path().join("s.sqlite")).unwrap();

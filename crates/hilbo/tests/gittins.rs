@@ -1,28 +1,22 @@
 //! `hilbo gittins` through the real binary.
 
-use std::process::{Command, Output};
+mod common;
 
+use std::process::Output;
+
+use common::{hilbo_in, json, stderr};
+
+/// Run `hilbo gittins` with `args` in a fresh directory.
 fn hilbo(args: &[&str]) -> Output {
     let dir = tempfile::tempdir().expect("temp dir");
-    Command::new(env!("CARGO_BIN_EXE_hilbo"))
-        .arg("gittins")
-        .args(args)
-        .current_dir(dir.path())
-        .output()
-        .expect("run hilbo")
+    let args: Vec<&str> = std::iter::once("gittins")
+        .chain(args.iter().copied())
+        .collect();
+    hilbo_in(dir.path(), &args)
 }
 
 fn stdout(out: &Output) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn json(out: &Output) -> serde_json::Value {
-    assert!(out.status.success(), "stderr: {}", stderr(out));
-    serde_json::from_slice(&out.stdout).expect("one JSON document")
 }
 
 #[test]

@@ -9,9 +9,7 @@ mod common;
 use std::path::Path;
 use std::time::Duration;
 
-use hilbo_lab::journal::Journal;
-
-use common::{hilbo_in, json, spawn, write};
+use common::{hilbo_in, journal, json, spawn, write};
 
 const CMAES: &str = r#"
 seed = 21
@@ -37,8 +35,7 @@ fn run_args<'a>(journal: &'a str, speed: &'a str) -> Vec<&'a str> {
 }
 
 fn evaluations(path: &Path) -> Vec<serde_json::Value> {
-    Journal::open_read_only(path)
-        .expect("a journal")
+    journal(path)
         .evaluations::<serde_json::Value>()
         .expect("evaluations")
         .into_iter()
@@ -106,11 +103,10 @@ fn a_killed_cmaes_session_resumes_to_the_uninterrupted_result() {
     let mut kills = 0;
     for wait_ms in [700, 900, 600] {
         std::thread::sleep(Duration::from_millis(wait_ms));
-        if run.child.try_wait().expect("status").is_some() {
+        if !run.is_running() {
             break;
         }
-        run.child.kill().expect("SIGKILL");
-        let _ = run.child.wait();
+        run.kill();
         kills += 1;
         let args: Vec<&str> = if journal.exists() {
             vec![

@@ -45,8 +45,7 @@ fn a_kill_in_the_first_100_ms_never_blocks_resume_or_a_fresh_run() {
         let mut run = spawn(dir.path(), &fresh_args);
         let delay = rng.random_range(1..=100);
         std::thread::sleep(Duration::from_millis(delay));
-        let _ = run.child.kill();
-        let _ = run.child.wait();
+        run.kill();
         let next = if journal.exists() {
             resumed += 1;
             hilbo_in(

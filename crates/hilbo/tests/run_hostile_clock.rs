@@ -7,11 +7,11 @@ mod common;
 use std::io::Write;
 use std::net::TcpStream;
 use std::path::Path;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use hilbo_lab::journal::{BreathVerdict, Journal};
+use hilbo_lab::journal::Journal;
 
-use common::{Running, small_experiment, spawn, write};
+use common::{accepted_times, command, journal, rejected_breaths, small_experiment, spawn, write};
 
 /// A plausible breath at `t` (RER 0.85).
 fn csv(t: f64, i: usize) -> String {
@@ -19,38 +19,10 @@ fn csv(t: f64, i: usize) -> String {
     format!("{t},{vo2:.1},{:.1}\n", 0.85 * vo2)
 }
 
-/// Wait for `run` to exit, killing it (and failing) after `limit`.
-fn finish_within(mut run: Running, limit: Duration) -> (bool, String, String) {
-    let end = Instant::now() + limit;
-    loop {
-        match run.child.try_wait() {
-            Ok(Some(_)) => return run.finish(),
-            Ok(None) if Instant::now() < end => std::thread::sleep(Duration::from_millis(50)),
-            _ => {
-                let _ = run.child.kill();
-                let (_, out, err) = run.finish();
-                panic!("hilbo run did not end within {limit:?}\nstdout: {out}\nstderr: {err}");
-            }
-        }
-    }
-}
-
-fn journal(path: &Path) -> Journal {
-    Journal::open_read_only(path).expect("a journal")
-}
-
 /// `(session time, reason)` of the rejected breaths, and the accepted
 /// breaths' times.
 fn verdicts(j: &Journal) -> (Vec<(f64, String)>, Vec<f64>) {
-    let mut rejected = Vec::new();
-    let mut accepted = Vec::new();
-    for b in j.breaths::<serde_json::Value>().expect("breaths") {
-        match b.verdict {
-            BreathVerdict::Rejected { reason } => rejected.push((b.session_time_s, reason)),
-            BreathVerdict::Accepted => accepted.push(b.session_time_s),
-        }
-    }
-    (rejected, accepted)
+    (rejected_breaths(j), accepted_times(j))
 }
 
 fn alarm_kinds(j: &Journal) -> Vec<String> {
@@ -81,13 +53,13 @@ fn a_far_future_timestamp_in_a_file_ends_in_bounded_time() {
             "--json",
         ],
     );
-    let (ok, stdout, stderr) = finish_within(run, Duration::from_secs(60));
+    let (ok, stdout, stderr) = run.finish_within(Duration::from_secs(60));
     assert!(ok, "stderr: {stderr}");
     let summary: serde_json::Value = serde_json::from_str(&stdout).expect("a JSON summary");
     assert_eq!(summary["breaths_accepted"], 2, "{summary}");
     assert_eq!(summary["breaths_rejected"], 1, "{summary}");
     assert_eq!(summary["time_used_s"], 12.5, "{summary}");
-    let j = journal(&dir.path().join("h.sqlite"));
+    let j = journal(dir.path().join("h.sqlite"));
     let (rejected, accepted) = verdicts(&j);
     assert_eq!(rejected, [(12.5, "time_out_of_range".to_string())]);
     assert_eq!(accepted, [10.0, 12.5]);
@@ -103,27 +75,6 @@ fn a_far_future_timestamp_in_a_file_ends_in_bounded_time() {
         last.last().map(|c| c.payload["command"].clone()),
         Some(serde_json::json!("zero_assistance"))
     );
-}
-
-/// POST an operator command; the HTTP status.
-fn command(host: &str, token: Option<&str>, body: &str) -> u16 {
-    let mut conn = TcpStream::connect(host).expect("the dashboard accepts");
-    let auth = token
-        .map(|t| format!("Authorization: Bearer {t}\r\n"))
-        .unwrap_or_default();
-    write!(
-        conn,
-        "POST /api/command HTTP/1.1\r\nHost: {host}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
-        body.len()
-    )
-    .unwrap();
-    let mut reply = String::new();
-    let _ = std::io::Read::read_to_string(&mut conn, &mut reply);
-    reply
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0)
 }
 
 #[test]
@@ -167,14 +118,14 @@ fn a_far_future_timestamp_over_tcp_is_rejected_and_a_dashboard_stop_is_executed(
     std::thread::sleep(Duration::from_millis(500));
     let status = command(&host, token.as_deref(), r#"{"command":"stop"}"#);
     assert!((200..300).contains(&status), "stop answered {status}");
-    let (ok, stdout, stderr) = finish_within(run, Duration::from_secs(60));
+    let (ok, stdout, stderr) = run.finish_within(Duration::from_secs(60));
     assert!(ok, "stderr: {stderr}");
     let summary: serde_json::Value = serde_json::from_str(&stdout).expect("a JSON summary");
     assert_eq!(summary["breaths_rejected"], 1, "{summary}");
     assert_eq!(summary["breaths_accepted"], 16, "{summary}");
     let last_good = t - 2.5;
     assert_eq!(summary["time_used_s"], last_good, "{summary}");
-    let j = journal(&dir.path().join("j.sqlite"));
+    let j = journal(dir.path().join("j.sqlite"));
     let (rejected, accepted) = verdicts(&j);
     assert_eq!(rejected.len(), 1);
     assert_eq!(rejected[0].1, "time_out_of_range");
@@ -213,10 +164,10 @@ fn replay(dir: &Path, budget_min: f64, extra: &str, lines: &str) -> (serde_json:
             "--json",
         ],
     );
-    let (ok, stdout, stderr) = finish_within(run, Duration::from_secs(240));
+    let (ok, stdout, stderr) = run.finish_within(Duration::from_secs(240));
     assert!(ok, "stderr: {stderr}");
     let summary = serde_json::from_str(&stdout).expect("a JSON summary");
-    (summary, journal(&dir.join("j.sqlite")))
+    (summary, journal(dir.join("j.sqlite")))
 }
 
 #[test]

@@ -11,28 +11,7 @@ use std::time::{Duration, Instant};
 
 use hilbo_lab::journal::Journal;
 
-use common::{dashboard_address, hilbo_in, json, small_experiment, spawn, write};
-
-/// POST an operator command; the HTTP status.
-fn command(host: &str, token: Option<&str>, body: &str) -> u16 {
-    let mut conn = TcpStream::connect(host).expect("the dashboard accepts");
-    let auth = token
-        .map(|t| format!("Authorization: Bearer {t}\r\n"))
-        .unwrap_or_default();
-    write!(
-        conn,
-        "POST /api/command HTTP/1.1\r\nHost: {host}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
-        body.len()
-    )
-    .unwrap();
-    let mut reply = String::new();
-    let _ = conn.read_to_string(&mut reply);
-    reply
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0)
-}
+use common::{command, dashboard_address, hilbo_in, json, small_experiment, spawn, write};
 
 /// The dashboard's state (`GET /api/state`), or `Null` if it cannot be read.
 fn state(host: &str) -> serde_json::Value {
@@ -140,8 +119,7 @@ fn invalidations_survive_kill_and_resume_and_replay_exactly() {
     wait_state(&host, "the re-measure of evaluation 1", |s| {
         s["current"]["remeasure_of"] == 1 && breaths_now(s) >= 1
     });
-    run.child.kill().expect("kill -9");
-    let _ = run.child.wait();
+    run.kill();
 
     let resumed = spawn(
         dir.path(),

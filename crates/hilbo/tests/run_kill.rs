@@ -8,17 +8,16 @@ mod common;
 use std::path::Path;
 use std::time::Duration;
 
-use hilbo_lab::journal::Journal;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use common::{hilbo_in, json, small_experiment, spawn, write};
+use common::{hilbo_in, journal, json, small_experiment, spawn, write};
 
 /// (breath event times, decision payloads, evaluation payloads).
 type Record = (Vec<f64>, Vec<serde_json::Value>, Vec<serde_json::Value>);
 
 fn record(path: &Path) -> Record {
-    let j = Journal::open_read_only(path).expect("a journal");
+    let j = journal(path);
     let breaths = j
         .events::<serde_json::Value>()
         .expect("events")
@@ -77,11 +76,10 @@ fn killed_and_resumed_sessions_equal_an_uninterrupted_one() {
     let mut seen: Vec<f64> = Vec::new();
     while kills < 4 {
         std::thread::sleep(Duration::from_millis(rng.random_range(150..700)));
-        if run.child.try_wait().expect("status").is_some() {
+        if !run.is_running() {
             break;
         }
-        run.child.kill().expect("SIGKILL");
-        let _ = run.child.wait();
+        run.kill();
         kills += 1;
         if journal.exists() {
             let (breaths, _, _) = record(&journal);
@@ -163,9 +161,8 @@ fn a_killed_file_replay_resumes_at_the_next_line() {
         ],
     );
     std::thread::sleep(Duration::from_millis(700));
-    assert!(run.child.try_wait().unwrap().is_none(), "still replaying");
-    run.child.kill().expect("SIGKILL");
-    let _ = run.child.wait();
+    assert!(run.is_running(), "still replaying");
+    run.kill();
     let journal = dir.path().join("k.sqlite");
     let (before, _, _) = record(&journal);
     assert!(

@@ -9,9 +9,9 @@ use std::net::TcpStream;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use hilbo_lab::journal::{BreathVerdict, Journal};
+use hilbo_lab::journal::BreathVerdict;
 
-use common::{Running, small_experiment, spawn, write};
+use common::{Running, journal, small_experiment, spawn, write};
 
 /// One breath as each transport writes it, and the numbers hilbo reads.
 struct Row {
@@ -100,10 +100,6 @@ fn args(source: &str) -> Vec<&str> {
     ]
 }
 
-fn running(run: &mut Running) -> bool {
-    matches!(run.child.try_wait(), Ok(None))
-}
-
 /// Feed `lines` (the bad line after the sixth) with `put` until the
 /// session ends, a breath every 150 ms: slower than the live sources' poll
 /// (100 ms), as a cart's 2-3 s between breaths is, so that both transports
@@ -112,7 +108,7 @@ fn running(run: &mut Running) -> bool {
 fn feed(run: &mut Running, lines: &[String], bad: &str, mut put: impl FnMut(&str) -> bool) {
     let deadline = Instant::now() + Duration::from_secs(240);
     for (i, line) in lines.iter().enumerate() {
-        if !running(run) || Instant::now() > deadline || !put(line) {
+        if !run.is_running() || Instant::now() > deadline || !put(line) {
             break;
         }
         if i == 5 {
@@ -127,7 +123,7 @@ fn feed(run: &mut Running, lines: &[String], bad: &str, mut put: impl FnMut(&str
 type Digest = (Vec<(f64, String, String)>, Vec<(u64, f64, f64)>, usize);
 
 fn digest(dir: &Path) -> Digest {
-    let j = Journal::open_read_only(dir.join("j.sqlite")).expect("a journal");
+    let j = journal(dir.join("j.sqlite"));
     let breaths = j
         .breaths::<serde_json::Value>()
         .expect("breaths")
@@ -265,7 +261,7 @@ fn a_parvo_file_saved_again_or_rewritten_is_never_read_twice() {
     let mut written = PARVO_HEAD.to_string();
     let deadline = Instant::now() + Duration::from_secs(240);
     for (i, line) in parvo.iter().enumerate() {
-        if !running(&mut run) || Instant::now() > deadline {
+        if !run.is_running() || Instant::now() > deadline {
             break;
         }
         written.push_str(line);
@@ -296,7 +292,7 @@ fn a_parvo_file_saved_again_or_rewritten_is_never_read_twice() {
     }
     let (ok, _, stderr) = run.finish();
     assert!(ok, "stderr: {stderr}");
-    let j = Journal::open_read_only(dir.path().join("j.sqlite")).expect("a journal");
+    let j = journal(dir.path().join("j.sqlite"));
     let alarms: Vec<String> = j
         .alarms::<serde_json::Value>()
         .expect("alarms")
@@ -376,7 +372,7 @@ fn a_live_session_killed_and_resumed_passes_over_what_the_cart_wrote_meanwhile()
     let (ok, stdout, stderr) = run.finish();
     assert!(ok, "stderr: {stderr}");
     assert!(stdout.contains("best_setting"), "{stdout}");
-    let j = Journal::open_read_only(dir.path().join("j.sqlite")).expect("a journal");
+    let j = journal(dir.path().join("j.sqlite"));
     let journaled: Vec<f64> = j
         .breaths::<serde_json::Value>()
         .expect("breaths")

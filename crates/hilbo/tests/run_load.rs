@@ -24,30 +24,13 @@ use std::time::{Duration, Instant};
 
 use hilbo_lab::journal::Journal;
 
-use common::{spawn, write};
+use common::{spawn, try_command, write};
 
 fn env_or(name: &str, default: f64) -> f64 {
     std::env::var(name)
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(default)
-}
-
-fn post_stop(host: &str, token: Option<&str>) {
-    let Ok(mut conn) = TcpStream::connect(host) else {
-        return;
-    };
-    let body = r#"{"command":"stop"}"#;
-    let auth = token
-        .map(|t| format!("Authorization: Bearer {t}\r\n"))
-        .unwrap_or_default();
-    let _ = write!(
-        conn,
-        "POST /api/command HTTP/1.1\r\nHost: {host}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
-        body.len()
-    );
-    let mut reply = String::new();
-    let _ = std::io::Read::read_to_string(&mut conn, &mut reply);
 }
 
 #[test]
@@ -107,7 +90,8 @@ fn breaths_are_journaled_at_the_rate_they_arrive() {
     }
     let feed_s = start.elapsed().as_secs_f64();
     std::thread::sleep(Duration::from_millis(500));
-    post_stop(&host, token.as_deref());
+    // The session may have ended by itself already.
+    let _ = try_command(&host, token.as_deref(), r#"{"command":"stop"}"#);
     let (ok, stdout, stderr) = run.finish();
     assert!(ok, "stderr: {stderr}");
     let summary: serde_json::Value = serde_json::from_str(&stdout).expect("a summary");

@@ -5,11 +5,10 @@ mod common;
 
 use hilbo_lab::journal::Journal;
 
-use common::{hilbo_in, json, small_experiment, write};
+use common::{hilbo_in, journal, json, small_experiment, write};
 
 fn proposals(path: &std::path::Path) -> Vec<(String, serde_json::Value)> {
-    Journal::open_read_only(path)
-        .expect("a journal")
+    journal(path)
         .proposals::<serde_json::Value>()
         .expect("proposals")
         .into_iter()

@@ -10,9 +10,9 @@ use std::time::Duration;
 
 use hilbo_lab::device::packet::{PacketMode, decode_framed, decode_values};
 use hilbo_lab::device::{ProfileParams, default_space};
-use hilbo_lab::journal::{BreathVerdict, Journal};
+use hilbo_lab::journal::Journal;
 
-use common::{Running, small_experiment, spawn, write};
+use common::{Running, accepted_times, journal, rejected_breaths, small_experiment, spawn, write};
 
 /// A simulated cart: breath `i` at `t0 + 2.5 i` s with a smooth, plausible
 /// VO2 / VCO2 (RER 0.85).
@@ -35,30 +35,6 @@ fn json_line(b: (f64, f64, f64)) -> String {
 /// Write `line`; `false` once the session has closed the connection.
 fn send(conn: &mut TcpStream, line: &str) -> bool {
     conn.write_all(line.as_bytes()).is_ok()
-}
-
-fn journal(path: &Path) -> Journal {
-    Journal::open_read_only(path).expect("a journal")
-}
-
-fn rejected_reasons(j: &Journal) -> Vec<(f64, String)> {
-    j.breaths::<serde_json::Value>()
-        .expect("breaths")
-        .into_iter()
-        .filter_map(|b| match b.verdict {
-            BreathVerdict::Rejected { reason } => Some((b.session_time_s, reason)),
-            _ => None,
-        })
-        .collect()
-}
-
-fn accepted_times(j: &Journal) -> Vec<f64> {
-    j.breaths::<serde_json::Value>()
-        .expect("breaths")
-        .into_iter()
-        .filter(|b| matches!(b.verdict, BreathVerdict::Accepted))
-        .map(|b| b.session_time_s)
-        .collect()
 }
 
 fn event_kinds(j: &Journal) -> Vec<(String, serde_json::Value)> {
@@ -136,7 +112,7 @@ fn a_tcp_bridge_with_good_and_bad_lines() {
     assert!(summary["optimisation_evaluations"].as_u64().unwrap() >= 1);
     assert_eq!(summary["malformed"], 4);
     assert_eq!(summary["breaths_rejected"], 4);
-    let j = journal(&dir.path().join("j.sqlite"));
+    let j = journal(dir.path().join("j.sqlite"));
     // The session starts at the first breath's time.
     let events = event_kinds(&j);
     assert_eq!(events[0].0, "start");
@@ -148,7 +124,7 @@ fn a_tcp_bridge_with_good_and_bad_lines() {
     assert!(expected.len() > 40, "{} breaths", expected.len());
     assert_eq!(accepted, expected, "every accepted breath, in order");
     // Each rejection with its reason, at its position in the stream.
-    let reasons: Vec<String> = rejected_reasons(&j).into_iter().map(|r| r.1).collect();
+    let reasons: Vec<String> = rejected_breaths(&j).into_iter().map(|r| r.1).collect();
     assert_eq!(
         reasons,
         [
@@ -200,7 +176,7 @@ fn cart_silence_raises_an_alarm_zero_assistance_and_recovers() {
     }
     let (ok, _stdout, stderr) = run.finish();
     assert!(ok, "stderr: {stderr}");
-    let j = journal(&dir.path().join("j.sqlite"));
+    let j = journal(dir.path().join("j.sqlite"));
     let alarms = j.alarms::<serde_json::Value>().expect("alarms");
     let silent = alarms
         .iter()
@@ -270,13 +246,13 @@ fn a_file_replay_is_exact_and_reproducible_and_its_end_stops_the_session() {
     let a = common::json(&run("a.sqlite"));
     let b = common::json(&run("b.sqlite"));
     assert_eq!(a, b, "the same file, the same session");
-    let ja = journal(&dir.path().join("a.sqlite"));
-    let jb = journal(&dir.path().join("b.sqlite"));
+    let ja = journal(dir.path().join("a.sqlite"));
+    let jb = journal(dir.path().join("b.sqlite"));
     let ea = event_kinds(&ja);
     assert_eq!(ea, event_kinds(&jb), "the same events");
     assert_eq!(accepted_times(&ja).len(), 120);
     assert_eq!(
-        rejected_reasons(&ja),
+        rejected_breaths(&ja),
         [(25.0, "duplicate_time".to_string())]
     );
     assert_eq!(a["malformed"], 1);
@@ -340,7 +316,7 @@ fn udp_session(mode: &str) {
     let summary = common::json(&out);
     assert_eq!(summary["alarms"], 0);
     let packets = receiver.join().unwrap();
-    let j = journal(&dir.path().join("j.sqlite"));
+    let j = journal(dir.path().join("j.sqlite"));
     let sent: Vec<serde_json::Value> = j
         .device_commands::<serde_json::Value>()
         .unwrap()
@@ -435,7 +411,7 @@ fn an_unreachable_device_is_an_alarm_with_retries_and_the_session_goes_on() {
     assert!(stderr.contains("device retry failed"), "{stderr}");
     let summary: serde_json::Value = serde_json::from_str(&stdout).expect("JSON summary");
     assert!(summary["alarms"].as_u64().unwrap() >= 1);
-    let j = journal(&dir.path().join("j.sqlite"));
+    let j = journal(dir.path().join("j.sqlite"));
     let alarms = j.alarms::<serde_json::Value>().unwrap();
     let fault = alarms
         .iter()
@@ -513,7 +489,7 @@ fn with_a_live_cart_mcmc_runs_on_a_worker_and_its_proposals_are_journaled() {
     }
     let (ok, _stdout, stderr) = run.finish();
     assert!(ok, "stderr: {stderr}");
-    let j = journal(&dir.path().join("j.sqlite"));
+    let j = journal(dir.path().join("j.sqlite"));
     let events = j.events::<serde_json::Value>().unwrap();
     let delivered: Vec<_> = events
         .iter()
@@ -584,7 +560,7 @@ fn a_second_connection_loses_none_of_the_first_ones_lines() {
     assert!(ok, "stderr: {stderr}");
     assert!(stderr.contains("replaced by a new connection"), "{stderr}");
     let summary: serde_json::Value = serde_json::from_str(&stdout).expect("JSON summary");
-    let j = journal(&dir.path().join("j.sqlite"));
+    let j = journal(dir.path().join("j.sqlite"));
     let breaths = j.breaths::<serde_json::Value>().expect("breaths");
     let last_a = *a_times.last().unwrap();
     let from_a: Vec<f64> = breaths

@@ -1,17 +1,10 @@
 //! `hilbo simulate`, `hilbo sweep` and `hilbo report` on the real binary.
 
-use std::process::{Command, Output};
+mod common;
 
-fn hilbo(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hilbo"))
-        .args(args)
-        .output()
-        .expect("the hilbo binary runs")
-}
+use std::process::Output;
 
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+use common::{hilbo, stderr};
 
 fn ok(out: &Output) {
     assert!(out.status.success(), "stderr: {}", stderr(out));

@@ -1,10 +1,15 @@
-//! Helpers shared by the CLI integration tests: run the real binary, read
-//! its output, write input files.
+//! Helpers shared by the CLI integration tests: run the real binary (in the
+//! foreground, or in the background and wait for it, kill it or bound its
+//! run), talk to its dashboard, read its output and journal, write input
+//! files.
 // Each test crate includes this module and uses a subset of it.
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, ExitStatus, Output};
+use std::time::{Duration, Instant};
+
+use hilbo_lab::journal::{BreathVerdict, Journal};
 
 /// Run `hilbo` with `args`.
 pub fn hilbo(args: &[&str]) -> Output {
@@ -118,6 +123,28 @@ impl Running {
         addr.trim().parse().expect("a socket address")
     }
 
+    /// Whether the process is still running.
+    pub fn is_running(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+
+    /// `kill -9` the process (if it has not exited already) and reap it.
+    pub fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// [`Running::finish`], killing the process (and failing) if it has
+    /// not exited within `limit`.
+    pub fn finish_within(mut self, limit: Duration) -> (bool, String, String) {
+        if exited_within(&mut self.child, limit).is_some() {
+            return self.finish();
+        }
+        let _ = self.child.kill();
+        let (_, out, err) = self.finish();
+        panic!("hilbo run did not end within {limit:?}\nstdout: {out}\nstderr: {err}");
+    }
+
     /// Wait for the exit; (success, stdout, all stderr).
     pub fn finish(mut self) -> (bool, String, String) {
         let status = self.child.wait().expect("the process ends");
@@ -131,6 +158,97 @@ impl Running {
         }
         (status.success(), out, self.stderr_seen.join("\n"))
     }
+}
+
+/// A child process killed and reaped when dropped, so that a failing test
+/// leaves no session running.
+pub struct Reap(pub Child);
+
+impl Drop for Reap {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// The exit status of `child` once it has exited, polling every 50 ms;
+/// `None` if it is still running after `limit`.
+pub fn exited_within(child: &mut Child, limit: Duration) -> Option<ExitStatus> {
+    let end = Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait().expect("the process status") {
+            return Some(status);
+        }
+        if Instant::now() >= end {
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// The exit status of `child`, failing with `what` if it has not exited
+/// within `limit`.
+pub fn wait_exit(child: &mut Child, limit: Duration, what: &str) -> ExitStatus {
+    exited_within(child, limit).unwrap_or_else(|| panic!("{what} within {limit:?}"))
+}
+
+/// POST the operator command `body` (JSON) to the dashboard at `host`
+/// (`ip:port`), with the session token if there is one: the HTTP status
+/// (0 for an answer without one), or `None` if the dashboard does not
+/// accept the connection.
+pub fn try_command(host: &str, token: Option<&str>, body: &str) -> Option<u16> {
+    use std::io::{Read, Write};
+    let mut conn = std::net::TcpStream::connect(host).ok()?;
+    let auth = token
+        .map(|t| format!("Authorization: Bearer {t}\r\n"))
+        .unwrap_or_default();
+    write!(
+        conn,
+        "POST /api/command HTTP/1.1\r\nHost: {host}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    )
+    .ok()?;
+    let mut reply = String::new();
+    let _ = conn.read_to_string(&mut reply);
+    Some(
+        reply
+            .split_whitespace()
+            .nth(1)
+            .and_then(|c| c.parse().ok())
+            .unwrap_or(0),
+    )
+}
+
+/// [`try_command`] to a dashboard that is up.
+pub fn command(host: &str, token: Option<&str>, body: &str) -> u16 {
+    try_command(host, token, body).expect("the dashboard accepts")
+}
+
+/// The journal at `path`, read only.
+pub fn journal(path: impl AsRef<Path>) -> Journal {
+    Journal::open_read_only(path).expect("a journal")
+}
+
+/// `(session time, reason)` of the journal's rejected breaths.
+pub fn rejected_breaths(j: &Journal) -> Vec<(f64, String)> {
+    j.breaths::<serde_json::Value>()
+        .expect("breaths")
+        .into_iter()
+        .filter_map(|b| match b.verdict {
+            BreathVerdict::Rejected { reason } => Some((b.session_time_s, reason)),
+            BreathVerdict::Accepted => None,
+        })
+        .collect()
+}
+
+/// The session times of the journal's accepted breaths.
+pub fn accepted_times(j: &Journal) -> Vec<f64> {
+    j.breaths::<serde_json::Value>()
+        .expect("breaths")
+        .into_iter()
+        .filter(|b| matches!(b.verdict, BreathVerdict::Accepted))
+        .map(|b| b.session_time_s)
+        .collect()
 }
 
 /// A small, quick experiment for session tests (about 2.5 min of
