@@ -81,24 +81,7 @@ fn a_far_future_timestamp_in_a_file_ends_in_bounded_time() {
 fn a_far_future_timestamp_over_tcp_is_rejected_and_a_dashboard_stop_is_executed() {
     let dir = tempfile::tempdir().unwrap();
     write(dir.path(), "exp.toml", &small_experiment(3, 5.0, ""));
-    let mut run = spawn(
-        dir.path(),
-        &[
-            "run",
-            "--config",
-            "exp.toml",
-            "--source",
-            "tcp://127.0.0.1:0",
-            "--journal",
-            "j.sqlite",
-            "--dashboard",
-            "127.0.0.1:0",
-            // No wall-clock ticks: the session clock is the cart's alone.
-            "--speed",
-            "max",
-            "--json",
-        ],
-    );
+    let mut run = common::spawn_tcp_with_dashboard(dir.path());
     let (host, token) = common::dashboard_address(&mut run);
     let addr = run.listen_addr();
     let mut conn = TcpStream::connect(addr).expect("the source accepts a bridge");

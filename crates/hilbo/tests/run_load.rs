@@ -24,7 +24,7 @@ use std::time::{Duration, Instant};
 
 use hilbo_lab::journal::Journal;
 
-use common::{spawn, try_command, write};
+use common::{try_command, write};
 
 fn env_or(name: &str, default: f64) -> f64 {
     std::env::var(name)
@@ -50,23 +50,7 @@ fn breaths_are_journaled_at_the_rate_they_arrive() {
             extra.replace("\\n", "\n")
         ),
     );
-    let mut run = spawn(
-        dir.path(),
-        &[
-            "run",
-            "--config",
-            "exp.toml",
-            "--source",
-            "tcp://127.0.0.1:0",
-            "--journal",
-            "j.sqlite",
-            "--dashboard",
-            "127.0.0.1:0",
-            "--speed",
-            "max",
-            "--json",
-        ],
-    );
+    let mut run = common::spawn_tcp_with_dashboard(dir.path());
     let (host, token) = common::dashboard_address(&mut run);
     let addr = run.listen_addr();
     let mut conn = TcpStream::connect(addr).expect("the source accepts");

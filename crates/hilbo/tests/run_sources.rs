@@ -46,18 +46,7 @@ fn event_kinds(j: &Journal) -> Vec<(String, serde_json::Value)> {
 }
 
 fn start_tcp(dir: &Path, extra_args: &[&str]) -> (Running, TcpStream) {
-    let mut args = vec![
-        "run",
-        "--config",
-        "exp.toml",
-        "--source",
-        "tcp://127.0.0.1:0",
-        "--journal",
-        "j.sqlite",
-        "--json",
-    ];
-    args.extend_from_slice(extra_args);
-    let mut run = spawn(dir, &args);
+    let mut run = common::spawn_tcp(dir, extra_args);
     let addr = run.listen_addr();
     let conn = TcpStream::connect(addr).expect("the source accepts a bridge");
     (run, conn)

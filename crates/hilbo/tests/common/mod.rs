@@ -268,6 +268,30 @@ pub fn hilbo_in(dir: &Path, args: &[&str]) -> Output {
         .expect("the hilbo binary runs")
 }
 
+/// `hilbo run` in `dir` on `exp.toml` with a TCP source on a free port of
+/// loopback and the journal `j.sqlite`, printing the summary as JSON, with
+/// `extra` arguments.
+pub fn spawn_tcp(dir: &Path, extra: &[&str]) -> Running {
+    let mut args = vec![
+        "run",
+        "--config",
+        "exp.toml",
+        "--source",
+        "tcp://127.0.0.1:0",
+        "--journal",
+        "j.sqlite",
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    spawn(dir, &args)
+}
+
+/// [`spawn_tcp`] with a dashboard on a free port of loopback, at `--speed
+/// max` (no wall-clock ticks: the session clock is the cart's alone).
+pub fn spawn_tcp_with_dashboard(dir: &Path) -> Running {
+    spawn_tcp(dir, &["--dashboard", "127.0.0.1:0", "--speed", "max"])
+}
+
 /// The dashboard's `ip:port` and session token, from the `dashboard: URL`
 /// line `run` prints: the token of the printed address, or (on loopback,
 /// where the address has none) the one the page carries; a command needs it
