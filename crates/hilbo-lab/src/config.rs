@@ -315,8 +315,8 @@ impl RecommendationSpec {
     /// journal written with an older protocol replays with the rule it was
     /// run with (`well-measured` is the default because it never recommends
     /// a setting much less certain than the best-measured ones without the
-    /// model's stated reason; on the population study it changed 1 of 360
-    /// recommendations, `docs/study.md`).
+    /// model's stated reason; on the held-out half of the population study
+    /// it changed 1 of 180 recommendations, `docs/study.md`).
     pub fn rule_for(&self, protocol: u32) -> RecommendationRule {
         self.rule.unwrap_or(if protocol >= 3 {
             RecommendationRule::WellMeasured
