@@ -30,6 +30,12 @@ Usage:
     python paired.py run --out RESULTS DUMPDIR [DUMPDIR ...] [--trials 0:30]
     python paired.py table RESULTS DUMPDIR [DUMPDIR ...]
     python paired.py check DUMPDIR [DUMPDIR ...]
+    python paired.py hilbo OUT_A OUT_B
+
+`hilbo` needs no BoTorch: it pairs two `hilbo simulate --out` folders of
+the same trials (the same function, rule, seed and trial count, two
+configurations of hilbo) by their trials.csv and prints B - A with the
+same intervals as `table`.
 
 `run` interleaves trials across the dump folders (trial 0 of every folder,
 then trial 1, ...), skips trials whose result file already exists and writes
@@ -453,6 +459,30 @@ def cmd_table(args):
         )
 
 
+def read_trials_csv(folder):
+    """`hilbo simulate --out FOLDER`'s trials.csv: {trial: final regret}."""
+    lines = (pathlib.Path(folder) / "trials.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    t, y = header.index("trial"), header.index("final_regret")
+    return {int(row.split(",")[t]): float(row.split(",")[y]) for row in lines[1:] if row}
+
+
+def cmd_hilbo(args):
+    """Two hilbo configurations on the same trials, paired: B - A."""
+    a, b = read_trials_csv(args.a), read_trials_csv(args.b)
+    trials = sorted(set(a) & set(b))
+    if not trials:
+        sys.exit(f"{args.a} and {args.b} share no trial")
+    x = [a[t] for t in trials]
+    y = [b[t] for t in trials]
+    mean, half, (lo, hi) = paired_summary(y, x)
+    verdict = "better" if hi < 0 else ("worse" if lo > 0 else "")
+    print(
+        f"| {args.a} | {args.b} | {len(trials)} | {statistics.fmean(x):.3f} / {statistics.median(x):.3f} "
+        f"| {statistics.fmean(y):.3f} / {statistics.median(y):.3f} | {mean:+.3f} [{lo:+.3f}, {hi:+.3f}] {verdict} |"
+    )
+
+
 def cmd_check(args):
     bad = 0
     for folder in args.dumps:
@@ -501,6 +531,9 @@ def main():
     )
     t.add_argument("results")
     t.add_argument("dumps", nargs="+")
+    h = sub.add_parser("hilbo", help="two `hilbo simulate --out` folders of the same trials, paired")
+    h.add_argument("a")
+    h.add_argument("b")
     c = sub.add_parser("check")
     c.add_argument("dumps", nargs="+")
     args = p.parse_args()
@@ -508,6 +541,8 @@ def main():
         cmd_run(args)
     elif args.cmd == "table":
         cmd_table(args)
+    elif args.cmd == "hilbo":
+        cmd_hilbo(args)
     else:
         sys.exit(cmd_check(args))
 

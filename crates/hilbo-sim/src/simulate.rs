@@ -763,15 +763,8 @@ pub fn run_trial(
     };
 
     let incumbent = opt.incumbent()?;
-    let f0 = f.value_unchecked(&incumbent.x);
-    let initial_gap = f0 - f_min;
-    let normalise = |fx: f64| {
-        if initial_gap > 0.0 {
-            (fx - f_min) / initial_gap
-        } else {
-            0.0
-        }
-    };
+    let initial_gap = f.value_unchecked(&incumbent.x) - f_min;
+    let normalise = |fx: f64| normalised_regret(fx, f_min, initial_gap);
 
     let remaining = config.budget - config.exploration_measurements();
     let mut regret = Vec::with_capacity(remaining);
@@ -839,6 +832,17 @@ pub fn run_trial(
         initial_gap,
         adaptive_thresholds,
     })
+}
+
+/// The normalised regret of eq 3.10, `(f(x_t) - f*) / (f(x_0) - f*)`, for
+/// `fx = f(x_t)`, the minimum `f_min` and the gap `initial_gap = f(x_0) -
+/// f*` after exploration (0 when exploration found the minimum itself).
+pub(crate) fn normalised_regret(fx: f64, f_min: f64, initial_gap: f64) -> f64 {
+    if initial_gap > 0.0 {
+        (fx - f_min) / initial_gap
+    } else {
+        0.0
+    }
 }
 
 /// Per exploration point, a trace of `N` values.

@@ -7,21 +7,32 @@ mod common;
 use common::{hilbo, json, stderr};
 
 /// A proposer that asks for the centre of the box every time and
-/// recommends the last setting it was told (the centre again): the
+/// recommends the last setting it was told (the centre again), appending
+/// each request's kind and its number of evaluations to `log`: the
 /// protocol's wiring, not a model, is under test. It fails (no reply) if a
 /// request lacks the exploration's eight evaluations.
-const CENTRE: &str = r#"python3 -c "
+fn centre(log: &std::path::Path) -> String {
+    format!(
+        r#"python3 -c "
 import json, sys
 for line in sys.stdin:
     r = json.loads(line)
     assert len(r['x']) == len(r['y']) == len(r['yvar']) >= 8, r
     assert all(v > 0 for v in r['yvar']), r
+    with open('{}', 'a') as f:
+        f.write('%s %d\n' % (r['request'], len(r['x'])))
     x = [(lo + hi) / 2 for lo, hi in r['bounds']] if r['request'] == 'next' else r['x'][-1]
-    print(json.dumps({'x': x}), flush=True)
-""#;
+    print(json.dumps({{'x': x}}), flush=True)
+""#,
+        log.display()
+    )
+}
 
 #[test]
 fn the_external_proposer_chooses_every_setting_and_the_recommendation() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("requests.log");
+    let proposer = centre(&log);
     let out = hilbo(&[
         "study",
         "--subjects",
@@ -37,7 +48,7 @@ fn the_external_proposer_chooses_every_setting_and_the_recommendation() {
         "--variant",
         "earlier-studies-external",
         "--proposer",
-        CENTRE,
+        &proposer,
         "--json",
     ]);
     let r = json(&out);
@@ -63,6 +74,18 @@ fn the_external_proposer_chooses_every_setting_and_the_recommendation() {
     // differ between them (their own exploration designs and breaths).
     assert_eq!(external[0]["recommended"], external[1]["recommended"]);
     assert_ne!(internal[0]["recommended"], internal[1]["recommended"]);
+    // Per session (one proposer each): two proposals after the 8
+    // exploration evaluations, then the recommendation after all 10.
+    let mut requests: Vec<String> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect();
+    requests.sort();
+    assert_eq!(
+        requests,
+        ["best 10", "best 10", "next 8", "next 8", "next 9", "next 9"]
+    );
 }
 
 /// `hilbo study` on one held-out member, 5 minutes, the external variant

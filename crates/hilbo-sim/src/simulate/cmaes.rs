@@ -135,15 +135,8 @@ pub(super) fn run_cmaes_trial(
         mut opt,
         ..
     } = explore_trial(config, seed)?;
-    let f0 = f.value_unchecked(&opt.incumbent()?.x);
-    let initial_gap = f0 - f_min;
-    let normalise = |fx: f64| {
-        if initial_gap > 0.0 {
-            (fx - f_min) / initial_gap
-        } else {
-            0.0
-        }
-    };
+    let initial_gap = f.value_unchecked(&opt.incumbent()?.x) - f_min;
+    let normalise = |fx: f64| super::normalised_regret(fx, f_min, initial_gap);
 
     let mut es = CmaesSession::new(&settings.config(f.dim(), seed)?).map_err(cmaes_error)?;
     let value_at_mean = |es: &CmaesSession| -> Result<f64, SimulationError> {

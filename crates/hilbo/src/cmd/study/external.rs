@@ -41,7 +41,7 @@ pub(super) const REPLY_TIMEOUT: Duration = Duration::from_secs(600);
 struct Request<'a> {
     request: &'a str,
     seed: u64,
-    bounds: Vec<[f64; 2]>,
+    bounds: &'a [[f64; 2]],
     x: &'a [Vec<f64>],
     y: &'a [f64],
     yvar: &'a [f64],
@@ -121,7 +121,7 @@ impl ExternalProposer {
         let line = serde_json::to_string(&Request {
             request,
             seed: self.seed,
-            bounds: bounds.clone(),
+            bounds: &bounds,
             x: &self.x,
             y: &self.y,
             yvar: &self.yvar,
