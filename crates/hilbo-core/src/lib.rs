@@ -20,6 +20,10 @@
 //! Further modules (kernels, the Gaussian process, acquisition functions,
 //! estimators, stopping rules) each open with the mathematics they implement
 //! and the thesis equations they follow.
+//!
+//! The crate starts no threads unless its `parallel` Cargo feature (off by
+//! default, enabled by the front ends) is on, which calibrates Gittins tables
+//! in parallel with rayon, with results bit-identical to the sequential path.
 #![warn(missing_docs)]
 
 pub mod acquisition;

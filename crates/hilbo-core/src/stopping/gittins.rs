@@ -78,12 +78,22 @@
 //! A [`GittinsTable`] holds the index of every state reachable within a
 //! horizon of `N` pulls from the prior, `(alpha0 + s, beta0 + f)`,
 //! `s + f <= N`, in a triangular array (lookup O(1)). States are computed a
-//! level at a time from the deepest, in parallel within a level (rayon);
-//! states of one level share their truncation plan, and each starts Newton at
-//! the mean index of its two children, `p nu(a+1, b) + (1-p) nu(a, b+1)`,
-//! just below its own index, so about 3 backward inductions per state
-//! suffice. A [`GittinsCache`] computes a table once per (discount, priors,
-//! tolerance) and shares it (`Arc`) across threads.
+//! level at a time from the deepest; states of one level share their
+//! truncation plan, and each starts Newton at the mean index of its two
+//! children, `p nu(a+1, b) + (1-p) nu(a, b+1)`, just below its own index, so
+//! about 3 backward inductions per state suffice. A [`GittinsCache`] computes
+//! a table once per (discount, priors, tolerance) and shares it (`Arc`)
+//! across threads.
+//!
+//! # Parallelism
+//!
+//! The states of a level depend only on the level below, so they may be
+//! calibrated in parallel. That parallelism comes from the crate's `parallel`
+//! Cargo feature (rayon), off by default and enabled by the front ends
+//! (`hilbo`, `hilbo-lab`, `hilbo-sim`, `hilbo-py`); without it this crate
+//! starts no threads and a level is calibrated sequentially. Either way each
+//! state is calibrated on its own and the results are collected in order, so
+//! the tables are bit-identical with and without the feature.
 //!
 //! # References
 //!
@@ -103,7 +113,6 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, OnceLock, PoisonError};
 
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Default tolerance on the index: `1e-6`.
@@ -669,8 +678,88 @@ fn offset(level: usize) -> usize {
     level * (level + 1) / 2
 }
 
+/// Calibrates the states of one level of a table: `level` the level,
+/// `below` the indices of the level below (`None` at the horizon).
+type RowFn =
+    fn(&GittinsSpec, &Plan, usize, Option<&[f64]>) -> Result<Vec<Calibration>, GittinsError>;
+
+/// Calibrates state `successes` of level `level` (see [`RowFn`]).
+fn calibrate_state(
+    spec: &GittinsSpec,
+    plan: &Plan,
+    level: usize,
+    below: Option<&[f64]>,
+    successes: usize,
+    scratch: &mut Scratch,
+) -> Result<Calibration, GittinsError> {
+    let a = spec.alpha + successes as f64;
+    let b = spec.beta + (level - successes) as f64;
+    let p = a / (a + b);
+    // Start at the children's mean index: the children's success
+    // probabilities average to p and their exploration bonus is smaller, so
+    // this is just below the index (Newton recovers from either side).
+    let start = below.map_or(p, |row| p * row[successes + 1] + (1.0 - p) * row[successes]);
+    calibrate(a, b, spec, plan, start, scratch)
+}
+
+/// [`RowFn`], one state after another on the calling thread. Each state is
+/// calibrated independently (the scratch buffers carry no state between
+/// calibrations) and the results are in order of successes.
+#[cfg(any(test, not(feature = "parallel")))]
+fn calibrate_row_sequential(
+    spec: &GittinsSpec,
+    plan: &Plan,
+    level: usize,
+    below: Option<&[f64]>,
+) -> Result<Vec<Calibration>, GittinsError> {
+    let mut scratch = Scratch::new(plan.depth);
+    (0..=level)
+        .map(|successes| calibrate_state(spec, plan, level, below, successes, &mut scratch))
+        .collect()
+}
+
+/// [`RowFn`], the states spread over rayon's threads; element for element
+/// the same as [`calibrate_row_sequential`] (independent calibrations,
+/// collected in order).
+#[cfg(feature = "parallel")]
+fn calibrate_row(
+    spec: &GittinsSpec,
+    plan: &Plan,
+    level: usize,
+    below: Option<&[f64]>,
+) -> Result<Vec<Calibration>, GittinsError> {
+    use rayon::prelude::*;
+    (0..=level)
+        .into_par_iter()
+        .map_init(
+            || Scratch::new(plan.depth),
+            |scratch, successes| calibrate_state(spec, plan, level, below, successes, scratch),
+        )
+        .collect()
+}
+
+/// [`RowFn`]: sequential, the `parallel` feature being off.
+#[cfg(not(feature = "parallel"))]
+fn calibrate_row(
+    spec: &GittinsSpec,
+    plan: &Plan,
+    level: usize,
+    below: Option<&[f64]>,
+) -> Result<Vec<Calibration>, GittinsError> {
+    calibrate_row_sequential(spec, plan, level, below)
+}
+
 impl GittinsTable {
     fn compute(spec: GittinsSpec, horizon: usize) -> Result<Self, GittinsError> {
+        Self::compute_with(spec, horizon, calibrate_row)
+    }
+
+    /// [`Self::compute`] with the levels calibrated by `calibrate_row`.
+    fn compute_with(
+        spec: GittinsSpec,
+        horizon: usize,
+        calibrate_row: RowFn,
+    ) -> Result<Self, GittinsError> {
         if horizon == 0 {
             return Err(GittinsError::Horizon);
         }
@@ -696,25 +785,7 @@ impl GittinsTable {
             let plan = &plans[level];
             let below: Option<&[f64]> =
                 (level < horizon).then(|| &values[offset(level + 1)..offset(level + 2)]);
-            let results: Result<Vec<Calibration>, GittinsError> = (0..=level)
-                .into_par_iter()
-                .map_init(
-                    || Scratch::new(plan.depth),
-                    |scratch, successes| {
-                        let a = spec.alpha + successes as f64;
-                        let b = spec.beta + (level - successes) as f64;
-                        let p = a / (a + b);
-                        // Start at the children's mean index: the children's
-                        // success probabilities average to p and their
-                        // exploration bonus is smaller, so this is just below
-                        // the index (Newton recovers from either side).
-                        let start = below
-                            .map_or(p, |row| p * row[successes + 1] + (1.0 - p) * row[successes]);
-                        calibrate(a, b, &spec, plan, start, scratch)
-                    },
-                )
-                .collect();
-            let results = results?;
+            let results = calibrate_row(&spec, plan, level, below)?;
             for (slot, c) in values[offset(level)..offset(level + 1)]
                 .iter_mut()
                 .zip(&results)
@@ -876,3 +947,28 @@ impl GittinsCache {
 
 #[cfg(test)]
 mod tests;
+
+#[cfg(test)]
+mod feature_tests {
+    use super::*;
+
+    /// The table of the public path (parallel with the `parallel` feature)
+    /// is bit for bit that of the sequential path.
+    #[test]
+    fn parallel_and_sequential_tables_agree_bitwise() {
+        for (params, horizon) in [
+            (GittinsParams::new(0.9), 40),
+            (GittinsParams::new(0.98).with_prior(0.7, 2.5), 25),
+            (GittinsParams::new(0.95).with_tolerance(1e-8), 30),
+        ] {
+            let spec = params.check().unwrap();
+            let public = GittinsTable::compute(spec, horizon).unwrap();
+            let sequential =
+                GittinsTable::compute_with(spec, horizon, calibrate_row_sequential).unwrap();
+            let bits = |t: &GittinsTable| t.values.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&public), bits(&sequential), "{params:?}");
+            assert_eq!(public.newton_steps, sequential.newton_steps);
+            assert_eq!(public.max_depth, sequential.max_depth);
+        }
+    }
+}
