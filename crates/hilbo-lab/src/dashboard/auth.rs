@@ -57,18 +57,22 @@ pub fn new_token() -> String {
 
 /// Check a request against `expected` (`None`: no token needed). The token
 /// may come as `Authorization: Bearer TOKEN` or as a `token=TOKEN` query
-/// parameter (the browser's `EventSource` cannot set headers).
+/// parameter (the browser's `EventSource` cannot set headers); the header
+/// wins over the query. The query is decoded as form encoding does (`+` is a
+/// space, `%2B` a plus, names decoded too); the first `token` parameter wins.
 pub fn check(expected: Option<&str>, authorization: Option<&str>, query: Option<&str>) -> Access {
     let Some(expected) = expected else {
         return Access::Granted;
     };
+    if let Some(header) = bearer(authorization) {
+        return compare(Some(header), expected);
+    }
     let from_query = query.and_then(|q| {
-        q.split('&')
-            .filter_map(|kv| kv.split_once('='))
-            .find(|(k, _)| *k == "token")
+        form_urlencoded::parse(q.as_bytes())
+            .find(|(k, _)| k == "token")
             .map(|(_, v)| v)
     });
-    compare(bearer(authorization).or(from_query), expected)
+    compare(from_query.as_deref(), expected)
 }
 
 /// Check a state-changing request: the token must come in the
@@ -250,6 +254,79 @@ mod tests {
         assert_eq!(check_control(t, None), Access::Missing);
         assert_eq!(check_control(t, Some("Bearer 0123abcd")), Access::Granted);
         assert_eq!(check_control(t, Some("Bearer 0123abcD")), Access::Wrong);
+    }
+
+    #[test]
+    fn query_tokens_are_form_decoded() {
+        let t = "0123abcd";
+        // Percent-encoded characters of the right token are accepted.
+        assert_eq!(
+            check(Some(t), None, Some("token=%30123abcd")),
+            Access::Granted
+        );
+        assert_eq!(
+            check(Some(t), None, Some("token=0123%61%62cd")),
+            Access::Granted
+        );
+        assert_eq!(
+            check(Some(t), None, Some("%74oken=0123abcd")),
+            Access::Granted
+        );
+        // `%2B` is a plus, `+` a space.
+        let plus = "ab+cd";
+        assert_eq!(
+            check(Some(plus), None, Some("token=ab%2Bcd")),
+            Access::Granted
+        );
+        assert_eq!(check(Some(plus), None, Some("token=ab+cd")), Access::Wrong);
+        assert_eq!(
+            check(Some("ab cd"), None, Some("token=ab+cd")),
+            Access::Granted
+        );
+        // A wrong token, encoded or not, is refused.
+        assert_eq!(
+            check(Some(t), None, Some("token=%30123abce")),
+            Access::Wrong
+        );
+        assert_eq!(
+            check(Some(t), None, Some("token=0123abcd%00")),
+            Access::Wrong
+        );
+        assert_eq!(check(Some(t), None, Some("token=%FF")), Access::Wrong);
+        // A missing token is refused.
+        assert_eq!(check(Some(t), None, Some("")), Access::Missing);
+        assert_eq!(
+            check(Some(t), None, Some("tokens=0123abcd")),
+            Access::Missing
+        );
+        assert_eq!(check(Some(t), None, Some("token")), Access::Missing);
+        // `token=` inside another parameter's value is not a token parameter.
+        assert_eq!(
+            check(Some(t), None, Some("x=token%3D0123abcd")),
+            Access::Missing
+        );
+        assert_eq!(
+            check(Some(t), None, Some("x=token%3D0123abcd%26token%3D0123abcd")),
+            Access::Missing
+        );
+        assert_eq!(
+            check(Some(t), None, Some("x%3Dtoken=0123abcd")),
+            Access::Missing
+        );
+        // Repeated: the first wins.
+        assert_eq!(
+            check(Some(t), None, Some("token=0123abcd&token=nope")),
+            Access::Granted
+        );
+        assert_eq!(
+            check(Some(t), None, Some("token=nope&token=0123abcd")),
+            Access::Wrong
+        );
+        // A header token is taken as it is, never decoded.
+        assert_eq!(
+            check(Some(t), Some("Bearer %30123abcd"), None),
+            Access::Wrong
+        );
     }
 
     #[test]

@@ -158,6 +158,12 @@ pub(crate) struct Shared {
     tx: tokio::sync::watch::Sender<Arc<str>>,
 }
 
+/// `{"error":"MESSAGE"}`, escaped as JSON (the body sent when the state
+/// cannot be serialised).
+fn error_json(message: &str) -> String {
+    serde_json::json!({ "error": message }).to_string()
+}
+
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
@@ -165,7 +171,7 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 impl Shared {
     fn state_json(&self) -> String {
         let m = lock(&self.model);
-        serde_json::to_string(m.state()).unwrap_or_else(|e| format!("{{\"error\":\"{e}\"}}"))
+        serde_json::to_string(m.state()).unwrap_or_else(|e| error_json(&e.to_string()))
     }
 
     fn publish(&self) {

@@ -249,6 +249,17 @@ fn the_static_page_inlines_the_state_safely() {
     assert!(!page.contains("HILBO_TOKEN ="), "a report carries no token");
 }
 
+#[test]
+fn the_fallback_error_body_is_valid_json() {
+    let message = "bad \"value\" at C:\\path\nline two\t\u{1} </script>";
+    let body = error_json(message);
+    let parsed: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(parsed, serde_json::json!({ "error": message }));
+    assert_eq!(parsed["error"].as_str(), Some(message));
+    // A plain message gives the same bytes as before.
+    assert_eq!(error_json("oops"), r#"{"error":"oops"}"#);
+}
+
 fn http(addr: SocketAddr, request: &str) -> (u16, String) {
     let addr = SocketAddr::from(([127, 0, 0, 1], addr.port()));
     let mut s = std::net::TcpStream::connect(addr).unwrap();
