@@ -1,4 +1,11 @@
-//! Maximisation of an acquisition objective over the unit cube.
+//! Maximisation of an acquisition objective over the unit cube (thesis eq
+//! 1.7).
+//!
+//! The method is a multi-start local search: a global screen of an
+//! Owen-scrambled Sobol design, then projected L-BFGS with an active set
+//! (Bertsekas 1982; Kim, Sra and Dhillon 2010; not the full L-BFGS-B of
+//! Byrd et al. 1995) from the best candidates, as implemented and referenced
+//! in [`crate::optim`].
 //!
 //! 1. Score `candidates` points of a seeded Owen-scrambled Sobol design
 //!    ([`crate::design::sobol_flat`]) with one batched call

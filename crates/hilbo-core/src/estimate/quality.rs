@@ -1,4 +1,11 @@
-//! Breath quality checks.
+//! Breath quality checks: per-breath plausibility rules on VO2, VCO2, RER
+//! and time.
+//!
+//! The default ranges are the project's own (no reference in the code or in
+//! `docs/`; `docs/live-session.md` lists them); they are set in
+//! [`BreathFilterConfig::default`], which the engine and `hilbo estimate`
+//! use, and a caller can pass other limits (e.g. the Python
+//! `MetabolicEstimator(breath_filter=...)`).
 //!
 //! A breath is rejected, with a [`RejectReason`], when
 //!

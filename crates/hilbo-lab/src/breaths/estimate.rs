@@ -9,9 +9,11 @@
 //! condition is not the first, the same estimator first runs over the
 //! previous condition, and its final estimate is the start value `c0` of
 //! the chosen one, as in a live session. [`tune_on_others`] fits the UKF's
-//! measurement and process noise to the other conditions first, on at most
-//! a bounded number of breaths (the conditions nearest the chosen one
-//! first), so that its time is bounded whatever the recording's length.
+//! measurement and process noise to the other conditions first (by the
+//! one-step predictive likelihood, [`hilbo_core::estimate::tune()`]), on at
+//! most a bounded number of breaths ([`MAX_TUNE_BREATHS`] in `hilbo
+//! estimate`; the conditions nearest the chosen one first), so that its time
+//! is bounded whatever the recording's length.
 
 use hilbo_core::Estimate;
 use hilbo_core::estimate::tune::TuneResult;
@@ -42,9 +44,10 @@ pub enum ConditionError {
         /// The cause.
         source: EstimatorError,
     },
-    /// `--tune` found too few breaths in the other conditions.
-    #[error("tuning needs other conditions with at least 5 usable breaths: {0}")]
-    Tune(String),
+    /// Tuning failed, e.g. no other condition has enough usable breaths (the
+    /// tuner's error, shown as is).
+    #[error(transparent)]
+    Tune(EstimatorError),
 }
 
 /// The accepted samples of a condition and the breath filter's report.
@@ -239,8 +242,37 @@ pub fn tuning_recordings(all: &[ConditionSamples], k: usize, max: usize) -> Vec<
     out
 }
 
+/// The most accepted breaths `hilbo estimate --tune` fits the noise to:
+/// it then takes seconds whatever the file's length.
+pub const MAX_TUNE_BREATHS: usize = 10_000;
+
+/// What [`tune_on_others`] fits to, known before the fit starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TunePlan {
+    /// Accepted breaths fitted to.
+    pub breaths: usize,
+    /// Conditions they come from.
+    pub conditions: usize,
+    /// Accepted breaths of all the conditions other than the chosen one;
+    /// more than `breaths` when the bound cut them.
+    pub available: usize,
+    /// The bound on `breaths`.
+    pub max_breaths: usize,
+}
+
+/// The outcome of [`tune_on_others`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct TunedOnOthers {
+    /// What was fitted to.
+    pub plan: TunePlan,
+    /// The fit (its `config` is the base with the fitted noise).
+    pub result: TuneResult,
+}
+
 /// Fit the UKF's noise to the conditions other than `k` (at most `max`
-/// breaths, [`tuning_recordings`]).
+/// breaths, [`tuning_recordings`]), from `base` with the default
+/// [`TuneConfig`]. `on_start` is called with the [`TunePlan`] just before
+/// the fit (e.g. to show progress).
 ///
 /// # Errors
 /// [`ConditionError::Tune`] when there is not enough to fit to.
@@ -249,9 +281,23 @@ pub fn tune_on_others(
     all: &[ConditionSamples],
     k: usize,
     max: usize,
-) -> Result<TuneResult, ConditionError> {
+    on_start: impl FnOnce(&TunePlan),
+) -> Result<TunedOnOthers, ConditionError> {
     let recordings = tuning_recordings(all, k, max);
-    tune(base, &recordings, &TuneConfig::default()).map_err(|e| ConditionError::Tune(e.to_string()))
+    let plan = TunePlan {
+        breaths: recordings.iter().map(|r| r.samples.len()).sum(),
+        conditions: recordings.len(),
+        available: all
+            .iter()
+            .enumerate()
+            .filter(|&(i, _)| i != k)
+            .map(|(_, s)| s.samples.len())
+            .sum(),
+        max_breaths: max,
+    };
+    on_start(&plan);
+    let result = tune(base, &recordings, &TuneConfig::default()).map_err(ConditionError::Tune)?;
+    Ok(TunedOnOthers { plan, result })
 }
 
 /// The estimate of condition `k`: the trace over its samples, started from
@@ -343,5 +389,33 @@ mod tests {
         assert_eq!(recs.len(), 2);
         assert_eq!(recs[0].samples.len(), 60, "the nearest condition first");
         assert_eq!(recs[1].samples.len(), 10, "the last one cut to fit");
+    }
+
+    #[test]
+    fn tuning_on_the_others_reports_its_plan_first() {
+        let conditions = split_conditions(&recording());
+        let energy = EnergyEquation::default();
+        let mut all: Vec<ConditionSamples> = conditions
+            .iter()
+            .map(|c| ConditionSamples::new(c, &energy).unwrap())
+            .collect();
+        let base = MetabolicUkfConfig::default();
+        let mut seen = None;
+        let t = tune_on_others(&base, &all, 2, 70, |p| seen = Some(*p)).unwrap();
+        let plan = TunePlan {
+            breaths: 70,
+            conditions: 2,
+            available: 120,
+            max_breaths: 70,
+        };
+        assert_eq!(seen, Some(plan));
+        assert_eq!(t.plan, plan);
+        assert_eq!((t.result.recordings, t.result.measurements), (2, 70));
+
+        for c in &mut all[..2] {
+            c.samples.truncate(3);
+        }
+        let e = tune_on_others(&base, &all, 2, 70, |_| {}).unwrap_err();
+        assert!(matches!(e, ConditionError::Tune(_)), "{e}");
     }
 }

@@ -13,24 +13,25 @@
 //! [`MAX_TUNE_BREATHS`] breaths (the conditions nearest the chosen one
 //! first), so that its time is bounded whatever the file's length.
 //!
-//! The pipeline is [`hilbo_lab::breaths::estimate`]; this module reads the
-//! arguments, prints and plots. The file is read by [`hilbo_lab::breaths`],
-//! with the same breath-line
-//! parser and rejection policy as `hilbo run --source file:`: a row that
-//! cannot be read is skipped and reported (count, row number and reason, on
-//! standard error, in the text output and in `--json` as `malformed` and
-//! `malformed_rows`); a wrong header or missing column is an error naming
-//! the file and the column.
+//! The pipeline is [`hilbo_lab::breaths::estimate`] (the tuning is its
+//! [`tune_on_others`]); this module reads the arguments, prints and plots.
+//! The SVG plot (`plot`) stays here, not in the library: it is a front-end
+//! concern. The file is read by [`hilbo_lab::breaths`], with the same
+//! breath-line parser and rejection policy as `hilbo run --source file:`: a
+//! row that cannot be read is skipped and reported (count, row number and
+//! reason, on standard error, in the text output and in `--json` as
+//! `malformed` and `malformed_rows`); a wrong header or missing column is an
+//! error naming the file and the column.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::ValueEnum;
 use hilbo_core::estimate::tune::TuneResult;
-use hilbo_core::estimate::{EnergyEquation, EnergyPreset, MetabolicUkfConfig, TuneConfig, tune};
+use hilbo_core::estimate::{EnergyEquation, EnergyPreset, MetabolicUkfConfig};
 use hilbo_lab::breaths::estimate::{
-    ConditionSamples, EstimatorChoice, TracePoint, estimate_condition, select_condition,
-    tuning_recordings,
+    ConditionSamples, EstimatorChoice, MAX_TUNE_BREATHS, TracePoint, estimate_condition,
+    select_condition, tune_on_others,
 };
 use hilbo_lab::breaths::{BreathFormat, RejectedRow, read_breaths, split_conditions};
 use serde::Serialize;
@@ -62,9 +63,6 @@ pub enum FormatArg {
     /// COSMED Omnia breath table as text (its real-time output).
     CosmedText,
 }
-
-/// The most accepted breaths `--tune` fits the noise to.
-pub const MAX_TUNE_BREATHS: usize = 10_000;
 
 /// The most rejected rows listed (all are counted).
 const MAX_LISTED_ROWS: usize = 100;
@@ -246,41 +244,40 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut ukf_config = MetabolicUkfConfig::default();
     let mut tuned: Option<TuneResult> = None;
     if args.tune {
-        let recordings = tuning_recordings(&all, k, MAX_TUNE_BREATHS);
-        let used: usize = recordings.iter().map(|r| r.samples.len()).sum();
-        let available: usize = all
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| *i != k)
-            .map(|(_, s)| s.samples.len())
-            .sum();
         let spinner = indicatif::ProgressBar::new_spinner();
-        spinner.set_message(format!(
-            "tuning the UKF noise on {used} breath(s) of {} condition(s){}",
-            recordings.len(),
-            if used < available {
-                format!(" (of {available}; at most {MAX_TUNE_BREATHS} are used)")
-            } else {
-                String::new()
-            }
-        ));
-        spinner.enable_steady_tick(std::time::Duration::from_millis(120));
-        let started = std::time::Instant::now();
-        let r = tune(&ukf_config, &recordings, &TuneConfig::default());
+        let mut started = None;
+        let t = tune_on_others(&ukf_config, &all, k, MAX_TUNE_BREATHS, |plan| {
+            spinner.set_message(format!(
+                "tuning the UKF noise on {} breath(s) of {} condition(s){}",
+                plan.breaths,
+                plan.conditions,
+                if plan.breaths < plan.available {
+                    format!(
+                        " (of {}; at most {} are used)",
+                        plan.available, plan.max_breaths
+                    )
+                } else {
+                    String::new()
+                }
+            ));
+            spinner.enable_steady_tick(std::time::Duration::from_millis(120));
+            started = Some(std::time::Instant::now());
+        });
         spinner.finish_and_clear();
-        let r = r.with_context(|| {
+        let t = t.with_context(|| {
             format!(
                 "{}: --tune needs other conditions with at least 5 usable breaths",
                 path.display()
             )
         })?;
         eprintln!(
-            "hilbo estimate: tuned on {used} breath(s) of {} condition(s) in {:.1} s",
-            r.recordings,
-            started.elapsed().as_secs_f64()
+            "hilbo estimate: tuned on {} breath(s) of {} condition(s) in {:.1} s",
+            t.plan.breaths,
+            t.result.recordings,
+            started.map_or(0.0, |s| s.elapsed().as_secs_f64())
         );
-        ukf_config = r.config;
-        tuned = Some(r);
+        ukf_config = t.result.config;
+        tuned = Some(t.result);
     }
 
     // The previous condition's final estimate is the start value of this one.
