@@ -110,33 +110,61 @@ pub fn read_run(path: &Path) -> Result<RunSummary, ReportError> {
     })
 }
 
+/// The header of a run file.
+const RUN_HEADER: [&str; 5] = ["measurement", "y", "evaluation", "step", "end"];
+
 fn parse_run(text: &str) -> Result<RunSummary, (usize, String)> {
-    let mut lines = text.lines();
-    match lines.next() {
-        Some("measurement,y,evaluation,step,end") => {}
-        other => {
-            return Err((1, format!("unexpected header {other:?}")));
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .from_reader(text.as_bytes());
+    let mut records = reader.records();
+    // The line a record starts on (1-based), or `after` for an error
+    // without a position.
+    let line_of = |p: Option<&csv::Position>, after: usize| p.map_or(after, |p| p.line() as usize);
+    let bad = |e: csv::Error, after: usize| (line_of(e.position(), after), e.to_string());
+    match records.next() {
+        Some(Ok(h)) if h.iter().eq(RUN_HEADER) => {}
+        Some(Ok(h)) => {
+            return Err((
+                line_of(h.position(), 1),
+                format!(
+                    "unexpected header {:?}, expected {:?}",
+                    h.iter().collect::<Vec<_>>().join(","),
+                    RUN_HEADER.join(",")
+                ),
+            ));
+        }
+        Some(Err(e)) => return Err(bad(e, 1)),
+        None => {
+            return Err((
+                1,
+                format!("empty file, expected header {:?}", RUN_HEADER.join(",")),
+            ));
         }
     }
     let mut regret = Vec::new();
     let (mut evaluations, mut completed) = (0, 0);
-    for (i, line) in lines.enumerate() {
-        let fields: Vec<&str> = line.split(',').collect();
+    let mut last = 1;
+    for record in records {
+        let fields = record.map_err(|e| bad(e, last + 1))?;
+        let line = line_of(fields.position(), last + 1);
+        last = line;
         if fields.len() != 5 {
-            return Err((i + 2, format!("expected 5 fields, got {}", fields.len())));
+            return Err((line, format!("expected 5 fields, got {}", fields.len())));
         }
         let y: f64 = fields[1]
             .parse()
-            .map_err(|_| (i + 2, format!("y = `{}` is not a number", fields[1])))?;
+            .map_err(|_| (line, format!("y = `{}` is not a number", &fields[1])))?;
         let e: usize = fields[2].parse().map_err(|_| {
             (
-                i + 2,
-                format!("evaluation = `{}` is not a count", fields[2]),
+                line,
+                format!("evaluation = `{}` is not a count", &fields[2]),
             )
         })?;
         regret.push(y);
         evaluations = evaluations.max(e);
-        if matches!(fields[4], "rule" | "full") {
+        if matches!(&fields[4], "rule" | "full") {
             completed += 1;
         }
     }
@@ -285,27 +313,60 @@ fn f4(x: f64) -> String {
     format!("{x:.4}")
 }
 
+/// `rows` as CSV: comma-separated, `\n`-terminated, a field quoted only
+/// when it holds a comma, quote or line break (none of the fields written
+/// here do, so the output is the plain join of the fields).
+fn to_csv(rows: impl IntoIterator<Item = Vec<String>>) -> String {
+    let mut w = csv::WriterBuilder::new()
+        .quote_style(csv::QuoteStyle::Necessary)
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    for row in rows {
+        w.write_record(&row)
+            .expect("writing CSV into memory cannot fail");
+    }
+    let bytes = w
+        .into_inner()
+        .expect("flushing CSV into memory cannot fail");
+    String::from_utf8(bytes).expect("CSV of strings is UTF-8")
+}
+
+fn header(names: &[&str]) -> Vec<String> {
+    names.iter().map(|n| n.to_string()).collect()
+}
+
 /// The summary table as CSV, one row per configuration.
 pub fn summary_csv(report: &Report) -> String {
-    let mut out = String::from(
-        "id,function,rule,threshold,pw,exploration,max_measurements,trials,\
-final_regret_mean,final_regret_lo,final_regret_hi,\
-evaluations_mean,evaluations_lo,evaluations_hi,\
-eval_length_mean,eval_length_lo,eval_length_hi\n",
-    );
-    for c in &report.configs {
+    let head = header(&[
+        "id",
+        "function",
+        "rule",
+        "threshold",
+        "pw",
+        "exploration",
+        "max_measurements",
+        "trials",
+        "final_regret_mean",
+        "final_regret_lo",
+        "final_regret_hi",
+        "evaluations_mean",
+        "evaluations_lo",
+        "evaluations_hi",
+        "eval_length_mean",
+        "eval_length_lo",
+        "eval_length_hi",
+    ]);
+    let rows = report.configs.iter().map(|c| {
         let p = &c.params;
-        let _ = writeln!(
-            out,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            c.id,
-            p.function.name(),
-            p.rule.name(),
+        vec![
+            c.id.clone(),
+            p.function.name().to_string(),
+            p.rule.name().to_string(),
             p.threshold.label(),
-            p.pw.name(),
-            p.exploration,
-            p.max_measurements,
-            c.trials,
+            p.pw.name().to_string(),
+            p.exploration.to_string(),
+            p.max_measurements.to_string(),
+            c.trials.to_string(),
             f4(c.final_regret.mean),
             f4(c.final_regret.lo),
             f4(c.final_regret.hi),
@@ -315,20 +376,29 @@ eval_length_mean,eval_length_lo,eval_length_hi\n",
             f4(c.mean_length.mean),
             f4(c.mean_length.lo),
             f4(c.mean_length.hi),
-        );
-    }
-    out
+        ]
+    });
+    to_csv(std::iter::once(head).chain(rows))
 }
 
 /// The merged mean curves as CSV: `id,measurement,mean,se`.
 pub fn curves_csv(report: &Report) -> String {
-    let mut out = String::from("id,measurement,mean,se\n");
-    for c in &report.configs {
-        for (k, (m, s)) in c.curve_mean.iter().zip(&c.curve_se).enumerate() {
-            let _ = writeln!(out, "{},{},{m:?},{s:?}", c.id, k + 1);
-        }
-    }
-    out
+    let head = header(&["id", "measurement", "mean", "se"]);
+    let rows = report.configs.iter().flat_map(|c| {
+        c.curve_mean
+            .iter()
+            .zip(&c.curve_se)
+            .enumerate()
+            .map(|(k, (m, s))| {
+                vec![
+                    c.id.clone(),
+                    (k + 1).to_string(),
+                    format!("{m:?}"),
+                    format!("{s:?}"),
+                ]
+            })
+    });
+    to_csv(std::iter::once(head).chain(rows))
 }
 
 /// The summary table as Markdown, a section per function and variant.
@@ -623,5 +693,129 @@ mod tests {
         assert!((r.mean_length() - 1.5).abs() < 1e-12);
         assert!(parse_run("nope\n").is_err());
         assert!(parse_run("measurement,y,evaluation,step,end\n1,x,1,1,\n").is_err());
+    }
+
+    #[test]
+    fn run_file_errors_name_the_line() {
+        let head = "measurement,y,evaluation,step,end\n";
+        let (line, m) = parse_run(&format!("{head}1,1.0,1,1,\n2,0.5,1\n")).unwrap_err();
+        assert_eq!(line, 3, "{m}");
+        assert!(m.contains("expected 5 fields, got 3"), "{m}");
+        let (line, m) = parse_run(&format!("{head}1,1.0,x,1,\n")).unwrap_err();
+        assert_eq!(line, 2, "{m}");
+        assert!(m.contains("evaluation = `x`"), "{m}");
+        let (line, m) = parse_run("").unwrap_err();
+        assert_eq!(line, 1, "{m}");
+        let (line, m) = parse_run("measurement,y,evaluation,step\n").unwrap_err();
+        assert_eq!(line, 1, "{m}");
+        assert!(m.contains("unexpected header"), "{m}");
+        // An unclosed quote swallows the rest of the file into one field.
+        let (line, m) = parse_run(&format!("{head}1,\"1.0,1,1,\n2,0.5,1,2,\n")).unwrap_err();
+        assert_eq!(line, 2, "{m}");
+    }
+
+    /// The exact bytes of [`crate::simulate::trial_csv`], and that they
+    /// parse back.
+    #[test]
+    fn trial_csv_bytes() {
+        use crate::simulate::{EvaluationRecord, TrialResult, trial_csv};
+        use hilbo_core::stopping::StopReason;
+        let ev = |length, end| EvaluationRecord {
+            x: vec![0.0],
+            length,
+            end,
+            mean: 0.0,
+            variance: 1.0,
+        };
+        let r = TrialResult {
+            trial: 0,
+            regret: vec![1.0, 0.5, 0.1 + 0.2, 1e-7],
+            evaluations: vec![
+                ev(2, StopReason::ThresholdCrossed),
+                ev(1, StopReason::MaximumLength),
+                ev(2, StopReason::Budget),
+            ],
+            initial_gap: 1.0,
+            adaptive_thresholds: None,
+        };
+        let text = trial_csv(&r);
+        assert_eq!(
+            text,
+            "measurement,y,evaluation,step,end\n1,1.0,1,1,\n2,0.5,1,2,rule\n\
+3,0.30000000000000004,2,1,full\n4,1e-7,3,1,\n5,NaN,3,2,budget\n"
+        );
+        let back = parse_run(&text).unwrap();
+        assert_eq!((back.evaluations, back.completed), (3, 2));
+        assert_eq!(back.regret.len(), 5);
+        assert_eq!(
+            trial_csv(&TrialResult {
+                evaluations: vec![],
+                ..r
+            }),
+            "measurement,y,evaluation,step,end\n"
+        );
+    }
+
+    fn small_report() -> Report {
+        use crate::sweep::GridName;
+        let grid = Grid::new(GridName::Smoke, 2, 0, 1).unwrap();
+        let iv = |mean: f64, lo: f64, hi: f64| Interval { mean, lo, hi };
+        let configs = grid.configs[..2]
+            .iter()
+            .enumerate()
+            .map(|(i, p)| ConfigReport {
+                id: p.id(),
+                params: p.clone(),
+                trials: i + 1,
+                curve_mean: vec![1.0, 0.1 + 0.2, 1e-7][i..].to_vec(),
+                curve_se: vec![0.0, 0.125, f64::NAN][i..].to_vec(),
+                final_regret: iv(0.123_456, 0.1, 2.0 / 3.0),
+                evaluations: iv(12.0, f64::NAN, -1.5),
+                mean_length: iv(3.333_33, 3.0, 1e6),
+            })
+            .collect();
+        Report {
+            runs_found: 3,
+            runs_expected: grid.runs().len(),
+            grid,
+            configs,
+        }
+    }
+
+    /// The exact bytes of [`summary_csv`] and [`curves_csv`].
+    #[test]
+    fn report_csv_bytes() {
+        let r = small_report();
+        let (a, b) = (&r.configs[0].params, &r.configs[1].params);
+        let row = |id: &str, p: &SimulationParams, trials: usize| {
+            format!(
+                "{id},{},{},{},{},{},{},{trials},0.1235,0.1000,0.6667,12.0000,NaN,-1.5000,3.3333,3.0000,1000000.0000\n",
+                p.function.name(),
+                p.rule.name(),
+                p.threshold.label(),
+                p.pw.name(),
+                p.exploration,
+                p.max_measurements,
+            )
+        };
+        assert_eq!(
+            summary_csv(&r),
+            format!(
+                "id,function,rule,threshold,pw,exploration,max_measurements,trials,\
+final_regret_mean,final_regret_lo,final_regret_hi,\
+evaluations_mean,evaluations_lo,evaluations_hi,\
+eval_length_mean,eval_length_lo,eval_length_hi\n{}{}",
+                row(&a.id(), a, 1),
+                row(&b.id(), b, 2)
+            )
+        );
+        let (ia, ib) = (a.id(), b.id());
+        assert_eq!(
+            curves_csv(&r),
+            format!(
+                "id,measurement,mean,se\n{ia},1,1.0,0.0\n{ia},2,0.30000000000000004,0.125\n\
+{ia},3,1e-7,NaN\n{ib},1,0.30000000000000004,0.125\n{ib},2,1e-7,NaN\n"
+            )
+        );
     }
 }

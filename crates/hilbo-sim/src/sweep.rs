@@ -528,27 +528,35 @@ fn append_timings(
         fs::create_dir_all(parent).map_err(io(parent))?;
     }
     let new = !path.exists();
-    let mut text = String::new();
+    // Built in memory and appended with one write. Quoting only when a
+    // field needs it: the ids and numbers here never do.
+    let mut w = csv::WriterBuilder::new()
+        .quote_style(csv::QuoteStyle::Necessary)
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    let csv_io = |e: csv::Error| io(&path)(e.into());
     if new {
-        text.push_str("config,trial,seconds,evaluations\n");
+        w.write_record(["config", "trial", "seconds", "evaluations"])
+            .map_err(csv_io)?;
     }
     for (key, r) in keys.iter().zip(results) {
         if let Ok((t, evaluations)) = r {
-            text.push_str(&format!(
-                "{},{},{:.4},{}\n",
+            w.write_record([
                 grid.configs[key.config].id(),
-                key.trial,
-                t.as_secs_f64(),
-                evaluations
-            ));
+                key.trial.to_string(),
+                format!("{:.4}", t.as_secs_f64()),
+                evaluations.to_string(),
+            ])
+            .map_err(csv_io)?;
         }
     }
+    let text = w.into_inner().map_err(|e| io(&path)(e.into_error()))?;
     let mut file = fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(&path)
         .map_err(io(&path))?;
-    file.write_all(text.as_bytes()).map_err(io(&path))
+    file.write_all(&text).map_err(io(&path))
 }
 
 /// Run the pending runs of `shard` of `grid` into `dir` on `jobs` threads,
@@ -715,5 +723,50 @@ mod tests {
             run_sweep(whole.path(), &other, Shard::ALL, 1, &|_, _| {}),
             Err(SweepError::GridMismatch { .. })
         ));
+    }
+
+    /// The exact bytes of the timing log: the header once, then one row
+    /// per finished run, appended by each call.
+    #[test]
+    fn timing_log_bytes() {
+        let grid = Grid::new(GridName::Smoke, 2, 0, 1).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let shard = Shard::new(2, 3).unwrap();
+        let keys = [
+            RunKey {
+                config: 0,
+                trial: 1,
+            },
+            RunKey {
+                config: 1,
+                trial: 0,
+            },
+            RunKey {
+                config: 1,
+                trial: 1,
+            },
+        ];
+        let results = [
+            Ok((Duration::from_micros(1_234_567), 7)),
+            Err("failed".to_string()),
+            Ok((Duration::from_secs(2), 0)),
+        ];
+        append_timings(dir.path(), &grid, shard, &keys, &results).unwrap();
+        append_timings(dir.path(), &grid, shard, &keys[..1], &results[..1]).unwrap();
+        let (a, b) = (grid.configs[0].id(), grid.configs[1].id());
+        let text = fs::read_to_string(timings_path(dir.path(), shard)).unwrap();
+        assert_eq!(
+            text,
+            format!(
+                "config,trial,seconds,evaluations\n{a},1,1.2346,7\n{b},1,2.0000,0\n{a},1,1.2346,7\n"
+            )
+        );
+        // Nothing finished: a new log holds only the header.
+        let empty = Shard::new(3, 3).unwrap();
+        append_timings(dir.path(), &grid, empty, &keys[1..2], &results[1..2]).unwrap();
+        assert_eq!(
+            fs::read_to_string(timings_path(dir.path(), empty)).unwrap(),
+            "config,trial,seconds,evaluations\n"
+        );
     }
 }
