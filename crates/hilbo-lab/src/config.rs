@@ -57,8 +57,8 @@ use hilbo_core::mcmc::{McmcConfig, McmcParams};
 use hilbo_core::optimizer::{ModelOptions, OptimizerParams};
 use hilbo_core::space::{Parameter, Space};
 use hilbo_core::stopping::{
-    CheckedRuleConfig, FixedConfig, GittinsConfig, OffsetConfig, RuleConfig, RuleKind,
-    SESSION_OFFSET, SESSION_SUCCESS_THRESHOLD, StoppingError,
+    CheckedRuleConfig, RuleConfig, RuleKind, SESSION_OFFSET, SESSION_SUCCESS_THRESHOLD,
+    StoppingError,
 };
 
 use crate::device::{DEFAULT_MAX_PEAK_FORCE_N, GuardError, SafetyGuard, default_space};
@@ -620,24 +620,12 @@ impl ExperimentConfig {
         } else {
             self.stopping.rule
         };
-        let rule_config = match rule_kind {
-            RuleKind::Fixed => RuleConfig::Fixed(FixedConfig {
-                max_measurements: n,
-            }),
-            RuleKind::Offset => {
-                let k = self.stopping.threshold.unwrap_or(SESSION_OFFSET);
-                let mut c = OffsetConfig::new(n, k);
-                c.min_measurements = m;
-                RuleConfig::SigmaOffset(c)
-            }
-            RuleKind::Gittins => {
-                let t = self.stopping.threshold.unwrap_or(SESSION_SUCCESS_THRESHOLD);
-                let mut c = GittinsConfig::new(n);
-                c.success_threshold = t;
-                c.min_measurements = m;
-                RuleConfig::Gittins(c)
-            }
-        };
+        let threshold = self.stopping.threshold.unwrap_or(match rule_kind {
+            RuleKind::Offset => SESSION_OFFSET,
+            // The fixed window has no threshold.
+            RuleKind::Fixed | RuleKind::Gittins => SESSION_SUCCESS_THRESHOLD,
+        });
+        let rule_config = RuleConfig::of_kind(rule_kind, n, threshold).with_min_measurements(m);
         let rule = rule_config.check().map_err(|e| {
             let field = stopping_field(&e);
             let value = match field {

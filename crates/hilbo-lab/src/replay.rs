@@ -60,8 +60,8 @@ use serde::{Deserialize, Serialize};
 use hilbo_core::Estimate;
 use hilbo_core::estimate::{Estimator, MetabolicUkf};
 use hilbo_core::stopping::{
-    CheckedRuleConfig, GittinsCache, RuleKind, StopReason, StoppingError, StoppingRule,
-    decide_breath,
+    CheckedRuleConfig, EvaluationProtocol, GittinsCache, RuleKind, StopReason, StoppingError,
+    Window,
 };
 
 use crate::config::{ConfigError, ExperimentConfig, OptimiserKind, StoppingSpec};
@@ -389,7 +389,7 @@ fn what_if_rule(
 /// the recorded breaths) and the final estimate.
 fn run_rule(
     m: &Measured,
-    rule: &mut dyn StoppingRule,
+    protocol: &mut EvaluationProtocol,
     estimator: &MetabolicUkf,
     previous: Option<Estimate>,
     max_seconds: f64,
@@ -401,21 +401,16 @@ fn run_rule(
             Some(p) => ukf.reset_from(p),
             None => ukf.reset(),
         }
-        rule.start_evaluation();
-        for (k, d) in seg.iter().enumerate() {
-            let step = k + 1;
+        protocol.begin(Window::Rule { max_seconds });
+        for d in seg {
+            // As the engine: a breath the estimator cannot take is not a
+            // step of the rule.
             let Ok(e) = ukf.update(d.elapsed_s, d.power) else {
                 continue;
             };
             last = Some(e);
-            let dec = decide_breath(
-                rule,
-                step,
-                &e,
-                m.incumbent.as_ref(),
-                d.elapsed_s,
-                max_seconds,
-            );
+            let dec = protocol.breath(&e, m.incumbent.as_ref(), d.elapsed_s);
+            let step = protocol.step();
             // As the engine: a rule error ends the evaluation.
             let (reason, statistic) = (dec.stop, Some(dec.statistic).filter(|s| s.is_finite()));
             if let Some(r) = reason {
@@ -492,7 +487,8 @@ pub fn replay_journal(
         None => (session.rule.clone(), session.estimator.clone()),
     };
     let cache = GittinsCache::new();
-    let mut rule = rule_config.build(&cache)?;
+    let n_max = rule_config.max_measurements();
+    let mut protocol = EvaluationProtocol::new(rule_config.clone(), &cache)?;
     let max_seconds = config.max_seconds;
     let mut previous = session.previous_at_optimisation;
     let mut out = Vec::new();
@@ -507,7 +503,6 @@ pub fn replay_journal(
         session_breaths: 0,
         what_if_breaths: 0,
     };
-    let n_max = rule_config.max_measurements();
     let replayed = if cmaes {
         &[][..]
     } else {
@@ -517,7 +512,7 @@ pub fn replay_journal(
         let Some(end) = m.end.clone() else {
             continue; // still running at the journal's end
         };
-        let (stop, final_estimate) = run_rule(m, &mut rule, &estimator, previous, max_seconds)?;
+        let (stop, final_estimate) = run_rule(m, &mut protocol, &estimator, previous, max_seconds)?;
         if final_estimate.is_some() {
             previous = final_estimate;
         }

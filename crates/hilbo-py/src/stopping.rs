@@ -10,8 +10,8 @@ use std::sync::OnceLock;
 
 use hilbo_core::stopping::{
     CheckedRuleConfig, Decision, ExplorationTraces, FixedConfig, GittinsCache, GittinsConfig,
-    GittinsError, GittinsParams, OffsetConfig, Rule, RuleConfig, RuleKind, StoppingError,
-    StoppingRule, ThresholdSpec,
+    GittinsError, GittinsParams, OffsetConfig, RULE_SUCCESS_THRESHOLD, Rule, RuleConfig, RuleKind,
+    StoppingError, StoppingRule, ThresholdSpec,
 };
 use numpy::{AllowTypeChange, PyArrayLike2, PyUntypedArrayMethods};
 use pyo3::exceptions::PyTypeError;
@@ -330,7 +330,7 @@ impl PyGittins {
     #[pyo3(signature = (
         max_measurements,
         *,
-        success_threshold = 0.5,
+        success_threshold = RULE_SUCCESS_THRESHOLD,
         index_threshold = None,
         min_successes = None,
         min_measurements = 1,

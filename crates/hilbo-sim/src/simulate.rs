@@ -101,8 +101,8 @@ use hilbo_core::estimate::{Estimator, EstimatorError, ScalarKalman, ScalarKalman
 use hilbo_core::mcmc::{McmcConfig, McmcError, compute_fully_bayesian};
 use hilbo_core::optimizer::{Optimizer, OptimizerError, OptimizerParams};
 use hilbo_core::stopping::{
-    CheckedRuleConfig, ExplorationTraces, FixedConfig, GittinsCache, GittinsConfig, GittinsRule,
-    OffsetConfig, RuleConfig, RuleKind, StopReason, StoppingError, StoppingRule, decide_breath,
+    CheckedRuleConfig, EvaluationProtocol, ExplorationTraces, GittinsCache, GittinsRule,
+    RULE_SUCCESS_THRESHOLD, RuleConfig, RuleKind, StopReason, StoppingError, Window,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -345,7 +345,7 @@ impl SimulationParams {
             budget: None,
             refit_every: SIMULATION_REFIT_EVERY,
             adaptive_window: 2,
-            adaptive_success_threshold: 0.5,
+            adaptive_success_threshold: RULE_SUCCESS_THRESHOLD,
             candidates: SIMULATION_CANDIDATES,
             restarts: SIMULATION_RESTARTS,
             fully_bayesian: false,
@@ -446,10 +446,8 @@ impl SimulationParams {
                 "[0, 1)",
             ));
         }
-        let rule = match (self.rule, self.threshold) {
-            (RuleKind::Fixed, _) => RuleConfig::Fixed(FixedConfig {
-                max_measurements: n,
-            }),
+        let threshold = match (self.rule, self.threshold) {
+            (RuleKind::Fixed, _) => 0.0,
             (RuleKind::Offset, Threshold::Value(k)) => {
                 if !k.is_finite() {
                     return Err(bad(
@@ -458,31 +456,23 @@ impl SimulationParams {
                         "a finite sigma-offset K, or `adaptive`",
                     ));
                 }
-                RuleConfig::SigmaOffset(OffsetConfig::new(n, k))
+                k
             }
-            (RuleKind::Offset, Threshold::Adaptive) => {
-                RuleConfig::SigmaOffset(OffsetConfig::new(n, 0.0))
+            // The adaptive thresholds replace K after exploration.
+            (RuleKind::Offset, Threshold::Adaptive) => 0.0,
+            (RuleKind::Gittins, Threshold::Value(t)) => {
+                if !(0.0..1.0).contains(&t) {
+                    return Err(bad(
+                        "threshold",
+                        t.to_string(),
+                        "a Gittins success threshold T in [0, 1), or `adaptive`",
+                    ));
+                }
+                t
             }
-            (RuleKind::Gittins, t) => {
-                let t = match t {
-                    Threshold::Value(t) => {
-                        if !(0.0..1.0).contains(&t) {
-                            return Err(bad(
-                                "threshold",
-                                t.to_string(),
-                                "a Gittins success threshold T in [0, 1), or `adaptive`",
-                            ));
-                        }
-                        t
-                    }
-                    Threshold::Adaptive => self.adaptive_success_threshold,
-                };
-                let mut c = GittinsConfig::new(n);
-                c.success_threshold = t;
-                RuleConfig::Gittins(c)
-            }
+            (RuleKind::Gittins, Threshold::Adaptive) => self.adaptive_success_threshold,
         };
-        let rule = rule.check()?;
+        let rule = RuleConfig::of_kind(self.rule, n, threshold).check()?;
         if self.refit_every < 1 {
             return Err(bad("refit_every", "0".into(), ">= 1"));
         }
@@ -749,7 +739,7 @@ pub fn run_trial(
         variances,
     } = explore_trial(config, seed)?;
     let (rule_config, adaptive_thresholds) = trial_rule(config, &means, &variances, cache)?;
-    let mut rule = rule_config.build(cache)?;
+    let mut protocol = EvaluationProtocol::new(rule_config, cache)?;
     let mut noise = inputs.noise[explore..].iter().copied();
     let mut next_z = |fx: f64| -> Result<f64, SimulationError> {
         // `inputs.noise` holds one draw per measurement of the budget, and
@@ -781,21 +771,15 @@ pub fn run_trial(
         };
         let fx = f.value_unchecked(&x);
         kf.reset();
-        rule.start_evaluation();
-        let mut step = 0;
-        let (estimate, end) = loop {
-            step += 1;
+        // The decide step every loop shares; a simulation has no clock (no
+        // time cap), and its budget is its own.
+        protocol.begin(Window::Rule {
+            max_seconds: f64::INFINITY,
+        });
+        let (estimate, end, step) = loop {
+            let step = protocol.step() + 1;
             let e: Estimate = kf.update(step as f64, next_z(fx)?)?;
-            // The decide step every loop shares; a simulation has no clock
-            // (no time cap), and its budget is its own.
-            let decision = decide_breath(
-                &mut rule,
-                step,
-                &e,
-                Some(&incumbent_estimate),
-                0.0,
-                f64::INFINITY,
-            );
+            let decision = protocol.breath(&e, Some(&incumbent_estimate), 0.0);
             if let Some(error) = decision.error {
                 return Err(SimulationError::Decision(error));
             }
@@ -808,7 +792,7 @@ pub fn run_trial(
                     Some(reason) => reason,
                     None => StopReason::Budget,
                 };
-                break (e, end);
+                break (e, end, step);
             }
             regret.push(y);
         };
@@ -1176,7 +1160,15 @@ pub fn run_trials(
 /// (`measurement` counts from 1 after exploration; `end` is empty while an
 /// evaluation continues, else `rule`, `full` or `budget`).
 pub fn trial_csv(result: &TrialResult) -> String {
-    let mut out = String::from("measurement,y,evaluation,step,end\n");
+    // Quoting only when a field needs it: these numbers and end names
+    // never do, so each row is the plain join of its fields.
+    let mut w = csv::WriterBuilder::new()
+        .quote_style(csv::QuoteStyle::Necessary)
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    let infallible = "writing CSV into memory cannot fail";
+    w.write_record(["measurement", "y", "evaluation", "step", "end"])
+        .expect(infallible);
     let mut k = 0;
     for (i, e) in result.evaluations.iter().enumerate() {
         for step in 1..=e.length {
@@ -1187,10 +1179,17 @@ pub fn trial_csv(result: &TrialResult) -> String {
             };
             let y = result.regret.get(k).copied().unwrap_or(f64::NAN);
             k += 1;
-            out.push_str(&format!("{k},{y:?},{},{step},{end}\n", i + 1));
+            w.write_record([
+                k.to_string(),
+                format!("{y:?}"),
+                (i + 1).to_string(),
+                step.to_string(),
+                end.to_string(),
+            ])
+            .expect(infallible);
         }
     }
-    out
+    String::from_utf8(w.into_inner().expect(infallible)).expect("CSV of strings is UTF-8")
 }
 
 #[cfg(test)]

@@ -475,6 +475,38 @@ impl std::fmt::Display for RuleKind {
 }
 
 impl RuleConfig {
+    /// The rule `kind` with maximum length `n` and the threshold
+    /// `threshold` (`K` of sigma-offset, the success threshold `T` of
+    /// Gittins; the fixed window has none), every other setting at its
+    /// default. The one constructor of a rule by kind, for the sessions'
+    /// and the simulations' configs alike; [`check`](Self::check) checks
+    /// the threshold.
+    pub fn of_kind(kind: RuleKind, n: usize, threshold: f64) -> Self {
+        match kind {
+            RuleKind::Fixed => RuleConfig::Fixed(FixedConfig {
+                max_measurements: n,
+            }),
+            RuleKind::Offset => RuleConfig::SigmaOffset(OffsetConfig::new(n, threshold)),
+            RuleKind::Gittins => {
+                let mut c = GittinsConfig::new(n);
+                c.success_threshold = threshold;
+                RuleConfig::Gittins(c)
+            }
+        }
+    }
+
+    /// The same rule with at least `m` measurements before a threshold stop
+    /// (the fixed window, which has no threshold stop, is unchanged).
+    #[must_use]
+    pub fn with_min_measurements(mut self, m: usize) -> Self {
+        match &mut self {
+            RuleConfig::Fixed(_) => {}
+            RuleConfig::SigmaOffset(c) => c.min_measurements = m,
+            RuleConfig::Gittins(c) => c.min_measurements = m,
+        }
+        self
+    }
+
     /// Which rule.
     pub fn kind(&self) -> RuleKind {
         match self {

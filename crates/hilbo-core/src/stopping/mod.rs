@@ -123,7 +123,9 @@ pub use gittins::{
 pub use measures::{
     SuccessThreshold, probability_of_improvement, standard_normal_cdf, standardized_difference,
 };
-pub use protocol::{BreathDecision, decide_breath, decide_fixed};
+pub use protocol::{
+    BreathDecision, EvaluationProtocol, Window, decide_breath, decide_duration, decide_fixed,
+};
 pub use rules::{FixedWindow, GittinsRule, Rule, SigmaOffset};
 
 /// The Gittins success threshold `T` of a live session whose config names no

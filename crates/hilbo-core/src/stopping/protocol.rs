@@ -1,21 +1,49 @@
-//! The *decide* step of an evaluation, written once for every caller: the
-//! live engine, its what-if replay and the simulations decide a breath with
-//! [`decide_breath`] (an optimisation evaluation) or [`decide_fixed`] (an
-//! exploration evaluation: a fixed number of breaths).
+//! The *decide* step of an evaluation, written once for every caller, and
+//! the [`EvaluationProtocol`] that holds what it needs between breaths and
+//! between evaluations: the rule in force (as configured, or with the
+//! thresholds adapted to the exploration, Algorithm 2) and the evaluation
+//! under way (its [`Window`] and its step). The live engine
+//! (`hilbo_lab::engine`), its what-if replay (`hilbo_lab::replay`) and the
+//! simulations (`hilbo_sim::simulate`) each drive one; they differ only in
+//! where the breaths and the incumbent come from and in what ends a
+//! session (a time budget, a measurement budget, the journal's end).
 //!
 //! ```text
 //! optimisation, incumbent x* known:  stop = rule(step, N(mu_t, s_t^2), N(mu*, s*^2))    (3.4-3.9)
 //! optimisation, no incumbent yet:    stop = step >= N                                    (nothing to beat)
 //! exploration:                       stop = step >= n_explore
-//! every evaluation:                  stop = stop or elapsed >= max_seconds               (a session's time cap)
+//! a timed window (validation, CMA-ES): stop = elapsed >= d                               (no rule, no cap beyond d)
+//! every evaluation but a timed one:  stop = stop or elapsed >= max_seconds               (a session's time cap)
 //! ```
+//!
+//! The functions [`decide_breath`] (an optimisation evaluation),
+//! [`decide_fixed`] (a fixed number of breaths) and [`decide_duration`] (a
+//! fixed duration) are the rows of that table; [`EvaluationProtocol::breath`]
+//! picks the row from the evaluation's [`Window`] and counts the step.
+//!
+//! The cycle of a session and where each step lives:
+//!
+//! | step | where |
+//! |---|---|
+//! | explore: the exploration design | [`crate::design`] |
+//! | tune: the estimator's noise from the exploration's breaths | [`crate::estimate::tune`] |
+//! | adapt: per-step thresholds from the exploration's traces | [`EvaluationProtocol::adapt`] |
+//! | ask: the next setting | [`crate::optimizer::Optimizer::ask`] |
+//! | measure: the estimate after each breath | [`crate::estimate::Estimator`] |
+//! | decide: stop or go on | [`EvaluationProtocol::breath`] |
+//! | tell: the finished evaluation to the model | [`crate::optimizer::Optimizer::tell`] |
+//!
+//! A what-if replay is the same protocol built with another rule.
 //!
 //! A rule that cannot decide (an error) ends the evaluation as it is
 //! ([`StopReason::RuleError`]); the error is handed back for the caller to
 //! log. The time cap is checked after the rule, so a breath that both
 //! crosses the threshold and reaches the cap is a threshold stop.
 
-use super::{StopReason, StoppingRule, Verdict};
+use super::config::CheckedRuleConfig;
+use super::gittins::GittinsCache;
+use super::rules::Rule;
+use super::{ExplorationTraces, StopReason, StoppingError, StoppingRule, Verdict};
 use crate::Estimate;
 
 /// What one breath decides for its evaluation.
@@ -91,6 +119,145 @@ pub fn decide_fixed(step: usize, n: usize, elapsed_s: f64, max_seconds: f64) -> 
     .capped(elapsed_s, max_seconds)
 }
 
+/// Decide a breath `elapsed_s` after the setting was sent, of a window of
+/// fixed duration `duration_s` (a validation condition, a CMA-ES
+/// measurement): it ends at the first breath at or after `duration_s`, as
+/// [`StopReason::Duration`]. The statistic is the elapsed time, the
+/// threshold the duration.
+pub fn decide_duration(elapsed_s: f64, duration_s: f64) -> BreathDecision {
+    BreathDecision {
+        statistic: elapsed_s,
+        threshold: duration_s,
+        stop: (elapsed_s >= duration_s).then_some(StopReason::Duration),
+        error: None,
+    }
+}
+
+/// How the length of an evaluation is decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Window {
+    /// The stopping rule against the incumbent (an optimisation evaluation),
+    /// with the session's time cap `max_seconds` (infinite for none).
+    Rule {
+        /// The time cap (s).
+        max_seconds: f64,
+    },
+    /// A fixed number of breaths (an exploration point), with the time cap.
+    Breaths {
+        /// The length in breaths.
+        n: usize,
+        /// The time cap (s).
+        max_seconds: f64,
+    },
+    /// A fixed duration (a validation condition, a CMA-ES measurement).
+    Duration {
+        /// The duration (s).
+        seconds: f64,
+    },
+}
+
+/// The stopping side of a session's evaluation cycle: the rule in force and
+/// the evaluation under way. Cloneable, so an engine that holds one can be
+/// forked.
+#[derive(Debug, Clone)]
+pub struct EvaluationProtocol {
+    config: CheckedRuleConfig,
+    rule: Rule,
+    window: Window,
+    step: usize,
+}
+
+impl EvaluationProtocol {
+    /// The protocol with the configured rule (no evaluation under way; the
+    /// first [`begin`](Self::begin) starts one).
+    ///
+    /// # Errors
+    /// As [`CheckedRuleConfig::build`].
+    pub fn new(config: CheckedRuleConfig, cache: &GittinsCache) -> Result<Self, StoppingError> {
+        let rule = config.build(cache)?;
+        let window = Window::Rule {
+            max_seconds: f64::INFINITY,
+        };
+        Ok(Self {
+            config,
+            rule,
+            window,
+            step: 0,
+        })
+    }
+
+    /// The rule in force, as a config (the adapted thresholds after
+    /// [`adapt`](Self::adapt)).
+    pub fn rule_config(&self) -> &CheckedRuleConfig {
+        &self.config
+    }
+
+    /// The rule's maximum length `N`.
+    pub fn max_measurements(&self) -> usize {
+        self.rule.max_measurements()
+    }
+
+    /// Replace the rule in force by the same rule with per-step thresholds
+    /// from the exploration's traces (Algorithm 2, window `window`). On an
+    /// error the rule in force is kept.
+    ///
+    /// # Errors
+    /// As [`CheckedRuleConfig::adapt`] and [`CheckedRuleConfig::build`].
+    pub fn adapt(
+        &mut self,
+        traces: &ExplorationTraces,
+        window: usize,
+        cache: &GittinsCache,
+    ) -> Result<(), StoppingError> {
+        let config = self.config.adapt(traces, window, cache)?;
+        let rule = config.build(cache)?;
+        self.config = config;
+        self.rule = rule;
+        Ok(())
+    }
+
+    /// Start an evaluation (or start its measurement again, after a pause)
+    /// decided by `window`: the rule forgets the last evaluation and the
+    /// step count starts at 0.
+    pub fn begin(&mut self, window: Window) {
+        self.rule.start_evaluation();
+        self.window = window;
+        self.step = 0;
+    }
+
+    /// Breaths decided since [`begin`](Self::begin).
+    pub fn step(&self) -> usize {
+        self.step
+    }
+
+    /// Decide the next breath of the evaluation under way, with its
+    /// estimate after the breath, `elapsed_s` since the setting was sent and
+    /// the incumbent the rule decides against (`None` before any evaluation
+    /// has finished).
+    pub fn breath(
+        &mut self,
+        estimate: &Estimate,
+        incumbent: Option<&Estimate>,
+        elapsed_s: f64,
+    ) -> BreathDecision {
+        self.step += 1;
+        match self.window {
+            Window::Rule { max_seconds } => decide_breath(
+                &mut self.rule,
+                self.step,
+                estimate,
+                incumbent,
+                elapsed_s,
+                max_seconds,
+            ),
+            Window::Breaths { n, max_seconds } => {
+                decide_fixed(self.step, n, elapsed_s, max_seconds)
+            }
+            Window::Duration { seconds } => decide_duration(elapsed_s, seconds),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -154,6 +321,75 @@ mod tests {
         assert_eq!(d.stop, Some(StopReason::RuleError));
         assert!(d.statistic.is_nan() && d.threshold.is_nan());
         assert!(d.error.is_some());
+    }
+
+    #[test]
+    fn a_timed_window_ends_at_the_first_breath_at_or_after_its_duration() {
+        let d = decide_duration(119.9, 120.0);
+        assert_eq!((d.statistic, d.threshold, d.stop), (119.9, 120.0, None));
+        assert_eq!(
+            decide_duration(120.0, 120.0).stop,
+            Some(StopReason::Duration)
+        );
+        assert_eq!(
+            decide_duration(130.0, 120.0).stop,
+            Some(StopReason::Duration)
+        );
+    }
+
+    #[test]
+    fn the_protocol_counts_the_steps_and_picks_the_row_of_its_window() {
+        let cache = GittinsCache::new();
+        let config = OffsetConfig::new(4, 0.5).check().unwrap();
+        let mut p =
+            EvaluationProtocol::new(CheckedRuleConfig::SigmaOffset(config), &cache).unwrap();
+        let (worse, inc) = (est(20.0, 1.0), est(10.0, 1.0));
+        // An exploration point: the rule is not asked, the length decides.
+        p.begin(Window::Breaths {
+            n: 2,
+            max_seconds: f64::INFINITY,
+        });
+        assert_eq!(p.breath(&worse, Some(&inc), 1.0).stop, None);
+        assert_eq!(
+            p.breath(&worse, Some(&inc), 2.0).stop,
+            Some(StopReason::MaximumLength)
+        );
+        assert_eq!(p.step(), 2);
+        // An optimisation evaluation: the same as decide_breath at each step.
+        p.begin(Window::Rule { max_seconds: 100.0 });
+        assert_eq!(p.step(), 0);
+        let mut rule = SigmaOffset::new(&OffsetConfig::new(4, 0.5).check().unwrap());
+        rule.start_evaluation();
+        let d = p.breath(&worse, Some(&inc), 1.0);
+        assert_eq!(
+            d,
+            decide_breath(&mut rule, 1, &worse, Some(&inc), 1.0, 100.0)
+        );
+        assert_eq!(d.stop, Some(StopReason::ThresholdCrossed));
+        // A timed window ignores the rule and the breath count.
+        p.begin(Window::Duration { seconds: 10.0 });
+        assert_eq!(p.breath(&worse, Some(&inc), 9.0).stop, None);
+        assert_eq!(
+            p.breath(&worse, Some(&inc), 10.0).stop,
+            Some(StopReason::Duration)
+        );
+    }
+
+    #[test]
+    fn adapting_replaces_the_rule_in_force_and_a_failure_keeps_it() {
+        let cache = GittinsCache::new();
+        let config = CheckedRuleConfig::SigmaOffset(OffsetConfig::new(3, 0.5).check().unwrap());
+        let mut p = EvaluationProtocol::new(config.clone(), &cache).unwrap();
+        let means = vec![vec![10.0, 11.0, 12.0], vec![12.0, 11.5, 11.0]];
+        let variances = vec![vec![4.0, 2.0, 1.0]; 2];
+        let traces = ExplorationTraces::new(&means, &variances).unwrap();
+        p.adapt(&traces, 1, &cache).unwrap();
+        assert_eq!(p.rule_config(), &config.adapt(&traces, 1, &cache).unwrap());
+        // Traces of another length: refused, the adapted rule stays.
+        let short = ExplorationTraces::new(&[vec![1.0, 2.0]], &[vec![1.0, 1.0]]).unwrap();
+        let before = p.rule_config().clone();
+        assert!(p.adapt(&short, 1, &cache).is_err());
+        assert_eq!(p.rule_config(), &before);
     }
 
     #[test]

@@ -6,7 +6,7 @@
 //! `(x, mu_t, sigma_t^2)` (eq 1.11).
 
 use hilbo_core::estimate::{Breath, Estimator, Verdict as BreathVerdict};
-use hilbo_core::stopping::{BreathDecision, StopReason, decide_breath, decide_fixed};
+use hilbo_core::stopping::StopReason;
 
 use super::{
     Action, AlarmKind, ClockClass, CostInterval, DecisionRecord, Engine, EvaluationRecord, Phase,
@@ -99,42 +99,12 @@ impl Engine {
                 return;
             }
         };
-        let step = cur.estimates.len() + 1;
         let index = cur.index;
-        let phase = self.phase;
-        let max_s = self.config.max_seconds();
-        let cmaes_window = self.cmaes.as_ref().map(|c| c.measurement_s());
-        let d = match (phase, cmaes_window) {
-            // The CMA-ES protocol: a fixed-length measurement, no time cap
-            // beyond it.
-            (Phase::Optimisation, Some(d)) => BreathDecision {
-                statistic: elapsed,
-                threshold: d,
-                stop: (elapsed >= d).then_some(StopReason::Duration),
-                error: None,
-            },
-            (Phase::Optimisation, None) => {
-                let incumbent = self.incumbent.as_ref().map(|i| i.estimate);
-                decide_breath(
-                    &mut self.rule,
-                    step,
-                    &estimate,
-                    incumbent.as_ref(),
-                    elapsed,
-                    max_s,
-                )
-            }
-            (Phase::Validation, _) => {
-                let d = self.config.validation_duration_s();
-                BreathDecision {
-                    statistic: elapsed,
-                    threshold: d,
-                    stop: (elapsed >= d).then_some(StopReason::Duration),
-                    error: None,
-                }
-            }
-            _ => decide_fixed(step, self.config.exploration_breaths(), elapsed, max_s),
-        };
+        let incumbent = self.incumbent.as_ref().map(|i| i.estimate);
+        let d = self
+            .evaluation
+            .breath(&estimate, incumbent.as_ref(), elapsed);
+        let step = self.evaluation.step();
         if let Some(e) = &d.error {
             self.alarm(AlarmKind::EstimatorFailed, e.clone(), out);
         }

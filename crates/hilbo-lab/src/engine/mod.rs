@@ -158,7 +158,7 @@ use serde::{Deserialize, Serialize};
 use hilbo_core::Estimate;
 use hilbo_core::estimate::{BreathFilter, BreathFilterConfig, MetabolicUkf};
 use hilbo_core::optimizer::{Incumbent, Optimizer, Proposal};
-use hilbo_core::stopping::{CheckedRuleConfig, GittinsCache, Rule};
+use hilbo_core::stopping::{CheckedRuleConfig, EvaluationProtocol, GittinsCache};
 
 use crate::config::CheckedExperiment;
 use crate::device::{DeviceCommand, ProfileParams};
@@ -255,8 +255,8 @@ pub enum EngineError {
 pub struct Engine {
     config: CheckedExperiment,
     cache: Arc<GittinsCache>,
-    rule_config: CheckedRuleConfig,
-    rule: Rule,
+    /// The rule in force and the evaluation under way (the decide step).
+    evaluation: EvaluationProtocol,
     ukf: MetabolicUkf,
     filter: BreathFilter,
     optimizer: Optimizer,
@@ -348,8 +348,7 @@ impl Engine {
     /// built from the checked config.
     pub fn new(config: CheckedExperiment) -> Result<Self, EngineError> {
         let cache = Arc::new(GittinsCache::new());
-        let rule_config = config.rule().clone();
-        let rule = rule_config.build(&cache)?;
+        let evaluation = EvaluationProtocol::new(config.rule().clone(), &cache)?;
         let ukf = MetabolicUkf::new(*config.ukf())?;
         let filter = BreathFilter::new(BreathFilterConfig::default())?;
         let params = config.optimizer_params().clone();
@@ -369,8 +368,7 @@ impl Engine {
         Ok(Self {
             config,
             cache,
-            rule_config,
-            rule,
+            evaluation,
             ukf,
             filter,
             optimizer,
@@ -451,7 +449,7 @@ impl Engine {
     /// The stopping rule in force (after the adaptive thresholds of
     /// Algorithm 2 once exploration is over, if configured).
     pub fn rule_config(&self) -> &CheckedRuleConfig {
-        &self.rule_config
+        self.evaluation.rule_config()
     }
 
     /// The estimator in force (tuned on the exploration traces once
@@ -588,7 +586,7 @@ impl Engine {
             breaths_accepted: report.accepted,
             breaths_rejected: report.rejected_total() + self.clock_rejected,
             malformed: self.malformed,
-            rule: RuleView::new(&self.rule_config, self.config.adaptive()),
+            rule: RuleView::new(self.evaluation.rule_config(), self.config.adaptive()),
         }
     }
 }

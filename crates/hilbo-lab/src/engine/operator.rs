@@ -109,7 +109,8 @@ impl Engine {
             None => DeviceCommand::ZeroAssistance,
         };
         out.push(Action::SetDevice { command });
-        self.reset_measurement();
+        let phase = c.phase;
+        self.reset_measurement(phase);
     }
 
     pub(super) fn on_command(&mut self, command: &OperatorCommand, out: &mut Vec<Action>) {

@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 
 use hilbo_core::Estimate;
 use hilbo_core::estimate::{Estimator, MetabolicUkf, Recording, TuneConfig, tune};
-use hilbo_core::stopping::{ExplorationTraces, StopReason, StoppingRule};
+use hilbo_core::stopping::{ExplorationTraces, StopReason, Window};
 
 use crate::device::{DeviceCommand, ProfileParams};
 
@@ -56,7 +56,7 @@ impl Engine {
             setting: setting.clone(),
             time_s: self.time_s,
         });
-        self.reset_measurement();
+        self.reset_measurement(phase);
         let held = if self.paused {
             Some("paused".to_string())
         } else if self.silent {
@@ -88,8 +88,27 @@ impl Engine {
         });
     }
 
-    pub(super) fn reset_measurement(&mut self) {
-        self.rule.start_evaluation();
+    /// Start the measurement of an evaluation of `phase` (or start it
+    /// again after a pause): the decide step's window, the CMA-ES window's
+    /// fit and the estimator from the last estimate.
+    pub(super) fn reset_measurement(&mut self, phase: Phase) {
+        let max_seconds = self.config.max_seconds();
+        let window = match (phase, self.cmaes.as_ref()) {
+            // The CMA-ES protocol: a fixed-length measurement, no time cap
+            // beyond it.
+            (Phase::Optimisation, Some(c)) => Window::Duration {
+                seconds: c.measurement_s(),
+            },
+            (Phase::Optimisation, None) => Window::Rule { max_seconds },
+            (Phase::Validation, _) => Window::Duration {
+                seconds: self.config.validation_duration_s(),
+            },
+            _ => Window::Breaths {
+                n: self.config.exploration_breaths(),
+                max_seconds,
+            },
+        };
+        self.evaluation.begin(window);
         if let Some(c) = self.cmaes.as_mut() {
             c.reset();
         }
@@ -172,7 +191,7 @@ impl Engine {
     }
 
     pub(super) fn adapt_rule(&mut self, out: &mut Vec<Action>) {
-        let n = self.rule_config.max_measurements();
+        let n = self.evaluation.max_measurements();
         let rows: Vec<Vec<Estimate>> = self
             .exploration_rows()
             .into_iter()
@@ -186,13 +205,9 @@ impl Engine {
             .collect();
         let window = self.config.adaptive_window();
         let adapted = ExplorationTraces::from_estimates(&rows)
-            .and_then(|t| self.rule_config.adapt(&t, window, &self.cache))
-            .and_then(|c| c.build(&self.cache).map(|r| (c, r)));
+            .and_then(|t| self.evaluation.adapt(&t, window, &self.cache));
         match adapted {
-            Ok((c, r)) => {
-                self.rule_config = c;
-                self.rule = r;
-            }
+            Ok(()) => {}
             Err(e) => self.alarm(
                 AlarmKind::EstimatorFailed,
                 format!("adaptive thresholds unavailable, keeping the configured rule: {e}"),

@@ -4,6 +4,7 @@ use super::*;
 use hilbo_core::kernel::KernelKind;
 use hilbo_core::optimizer::IncumbentRule;
 use hilbo_core::prior::LengthscalePrior;
+use hilbo_core::stopping::StoppingRule;
 
 fn small(rule: RuleKind, threshold: Threshold) -> SimulationConfig {
     SimulationParams {
