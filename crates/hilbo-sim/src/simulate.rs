@@ -1,7 +1,7 @@
 //! The time-budgeted simulation of the estimator stopping loop (thesis 3.5,
 //! Appendix D).
 //!
-//! The file is about 1,150 lines (its tests are in `simulate/tests.rs`, the
+//! The file is about 1,200 lines (its tests are in `simulate/tests.rs`, the
 //! CMA-ES trial in `simulate/cmaes.rs`): the simulation's config, the loop
 //! and the trial dumps written for other implementations of the loop share
 //! the trial's inputs and rule table, so they stay together.

@@ -240,3 +240,23 @@ proptest! {
         }
     }
 }
+
+/// The table of the public path (parallel with the `parallel` feature)
+/// is bit for bit that of the sequential path.
+#[test]
+fn parallel_and_sequential_tables_agree_bitwise() {
+    for (params, horizon) in [
+        (GittinsParams::new(0.9), 40),
+        (GittinsParams::new(0.98).with_prior(0.7, 2.5), 25),
+        (GittinsParams::new(0.95).with_tolerance(1e-8), 30),
+    ] {
+        let spec = params.check().unwrap();
+        let public = GittinsTable::compute(spec, horizon).unwrap();
+        let sequential =
+            GittinsTable::compute_with(spec, horizon, calibrate_row_sequential).unwrap();
+        let bits = |t: &GittinsTable| t.values.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&public), bits(&sequential), "{params:?}");
+        assert_eq!(public.newton_steps, sequential.newton_steps);
+        assert_eq!(public.max_depth, sequential.max_depth);
+    }
+}
