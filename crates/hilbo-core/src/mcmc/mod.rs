@@ -7,7 +7,7 @@
 //! maximisation) and predictions and acquisitions are averaged over the
 //! samples:
 //!
-//! - [`slice`]: univariate slice sampling with stepping out and shrinking
+//! - [`slice`](mod@slice): univariate slice sampling with stepping out and shrinking
 //!   (Neal 2003), applied coordinate by coordinate (as Spearmint does), and
 //!   the effective sample size by Geyer's initial monotone sequence;
 //! - [`fully_bayesian`]: the hyperparameter chain on standardised outputs

@@ -280,7 +280,7 @@ impl GittinsConfig {
     }
 
     /// Validate the values that need no index table (those that do are
-    /// checked by [`GittinsRule::new`]).
+    /// checked by [`GittinsRule::new`](super::GittinsRule::new)).
     ///
     /// # Errors
     /// [`StoppingError::MaxMeasurements`] (`N < 2`),

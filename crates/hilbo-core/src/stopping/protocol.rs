@@ -26,7 +26,7 @@
 //! | step | where |
 //! |---|---|
 //! | explore: the exploration design | [`crate::design`] |
-//! | tune: the estimator's noise from the exploration's breaths | [`crate::estimate::tune`] |
+//! | tune: the estimator's noise from the exploration's breaths | [`crate::estimate::tune()`] |
 //! | adapt: per-step thresholds from the exploration's traces | [`EvaluationProtocol::adapt`] |
 //! | ask: the next setting | [`crate::optimizer::Optimizer::ask`] |
 //! | measure: the estimate after each breath | [`crate::estimate::Estimator`] |
