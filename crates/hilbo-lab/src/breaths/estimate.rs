@@ -18,13 +18,15 @@
 use hilbo_core::Estimate;
 use hilbo_core::estimate::tune::TuneResult;
 use hilbo_core::estimate::{
-    BreathFilter, BreathFilterConfig, EnergyEquation, Estimator, EstimatorError,
+    BreathFilter, BreathFilterConfig, EnergyEquation, EnergyPreset, Estimator, EstimatorError,
     FixedTauLeastSquares, LeastSquaresConfig, MetabolicUkf, MetabolicUkfConfig, QualityReport,
     Recording, ScalarKalman, ScalarKalmanConfig, TuneConfig, WindowMean, WindowMeanConfig, tune,
 };
+use std::path::Path;
+
 use serde::Serialize;
 
-use super::Condition;
+use super::{BreathFormat, BreathsError, Condition, RejectedRow, read_breaths, split_conditions};
 
 /// Why a condition could not be estimated.
 #[derive(Debug, thiserror::Error)]
@@ -326,12 +328,257 @@ pub fn estimate_condition(
     Ok((est, trace))
 }
 
+/// The most malformed rows an [`EstimateOutcome`] lists (all are counted).
+pub const MAX_LISTED_ROWS: usize = 100;
+
+/// What [`estimate_file`] estimates: the file's format, the energy
+/// equation, the condition, the estimator and the tuning.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EstimateRequest {
+    /// The file's format, or `None` to detect it.
+    pub format: Option<BreathFormat>,
+    /// The energy equation.
+    pub energy: EnergyPreset,
+    /// Normalise power by this body mass (kg): the estimate is in W/kg.
+    pub body_mass_kg: Option<f64>,
+    /// The condition: its 0-based index or its marker (`None`: the last).
+    pub condition: Option<String>,
+    /// The estimator; with `tune_max_breaths`, a UKF whose configuration is
+    /// the base of the fit and is replaced by the fitted one.
+    pub estimator: EstimatorChoice,
+    /// Fit the UKF's noise to the other conditions first, on at most this
+    /// many breaths ([`tune_on_others`]).
+    pub tune_max_breaths: Option<usize>,
+}
+
+/// What [`estimate_file`] reports while it works.
+#[derive(Debug, Clone, Copy)]
+#[non_exhaustive]
+pub enum EstimateEvent<'a> {
+    /// The file was read: `malformed` rows could not be read, the first of
+    /// them are `rows` (at most [`MAX_LISTED_ROWS`]).
+    Read {
+        /// Rows that could not be read as breaths.
+        malformed: usize,
+        /// The first of them.
+        rows: &'a [RejectedRow],
+    },
+    /// The tuning is about to start.
+    TuneStart(&'a TunePlan),
+    /// The tuning has succeeded.
+    Tuned(&'a TunedOnOthers),
+}
+
+/// The outcome of [`estimate_file`].
+#[derive(Debug, Clone)]
+pub struct EstimateOutcome {
+    /// The chosen condition's index.
+    pub condition: usize,
+    /// Its marker.
+    pub marker: Option<String>,
+    /// `condition k (marker `m`)` or `condition k (before the first marker)`.
+    pub label: String,
+    /// The number of conditions of the file.
+    pub conditions: usize,
+    /// The estimator's name.
+    pub estimator: &'static str,
+    /// The unit of power.
+    pub unit: &'static str,
+    /// The chosen condition's samples and the breath filter's report.
+    pub samples: ConditionSamples,
+    /// The estimates over the chosen condition (not empty).
+    pub trace: Vec<TracePoint>,
+    /// Rows of the file that could not be read as breaths (all conditions).
+    pub malformed: usize,
+    /// The first of them (at most [`MAX_LISTED_ROWS`]).
+    pub malformed_rows: Vec<RejectedRow>,
+    /// The tuning, when asked for.
+    pub tuned: Option<TunedOnOthers>,
+}
+
+/// Why [`estimate_file`] failed; each message names the file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum EstimateFileError {
+    /// The file could not be read.
+    #[error(transparent)]
+    Read(#[from] BreathsError),
+    /// An invalid body mass or estimator configuration.
+    #[error(transparent)]
+    Estimator(#[from] EstimatorError),
+    /// The file has no breaths.
+    #[error("{path}: no breaths")]
+    NoBreaths {
+        /// The file.
+        path: String,
+    },
+    /// The condition asked for is not in the file.
+    #[error("{path}")]
+    Condition {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: ConditionError,
+    },
+    /// Tuning asked for with an estimator other than the UKF.
+    #[error("--tune fits the UKF's noise; it needs --estimator ukf")]
+    TuneNeedsUkf,
+    /// The chosen condition has no accepted breath.
+    #[error("{path}: {label} has no usable breaths ({breaths} breath(s), rejected: {rejected})")]
+    NoUsableBreaths {
+        /// The file.
+        path: String,
+        /// The condition's label.
+        label: String,
+        /// Its breaths.
+        breaths: usize,
+        /// The rejections, `n reason, ...` or `none`.
+        rejected: String,
+    },
+    /// Tuning failed.
+    #[error("{path}: --tune needs other conditions with at least 5 usable breaths")]
+    Tune {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: ConditionError,
+    },
+    /// The estimator failed.
+    #[error(transparent)]
+    Failed(#[from] ConditionError),
+    /// The estimator never had enough data.
+    #[error(
+        "{path}: {label}: {usable} usable breath(s) are not enough for the {estimator} estimator"
+    )]
+    NotEnough {
+        /// The file.
+        path: String,
+        /// The condition's label.
+        label: String,
+        /// Its accepted breaths.
+        usable: usize,
+        /// The estimator's name.
+        estimator: &'static str,
+    },
+}
+
+/// `hilbo estimate` as a library: read `path`, split it into conditions,
+/// filter each condition's breaths into power, optionally tune the UKF on
+/// the other conditions, and estimate the chosen one (from the previous
+/// condition's final estimate). `on_event` is told of the file's malformed
+/// rows and of the tuning as they happen.
+///
+/// # Errors
+/// [`EstimateFileError`], naming the file.
+pub fn estimate_file(
+    path: &Path,
+    request: &EstimateRequest,
+    mut on_event: impl FnMut(EstimateEvent<'_>),
+) -> Result<EstimateOutcome, EstimateFileError> {
+    let file = path.display().to_string();
+    let recording = read_breaths(path, request.format)?;
+    let breaths = recording.breaths;
+    let malformed = recording.rejected.len();
+    let mut malformed_rows = recording.rejected;
+    malformed_rows.truncate(MAX_LISTED_ROWS);
+    on_event(EstimateEvent::Read {
+        malformed,
+        rows: &malformed_rows,
+    });
+    let mut energy = EnergyEquation::preset(request.energy);
+    if let Some(kg) = request.body_mass_kg {
+        energy = energy.with_body_mass(kg)?;
+    }
+    let conditions = split_conditions(&breaths);
+    if conditions.is_empty() {
+        return Err(EstimateFileError::NoBreaths { path: file });
+    }
+    let k = select_condition(&conditions, request.condition.as_deref()).map_err(|source| {
+        EstimateFileError::Condition {
+            path: file.clone(),
+            source,
+        }
+    })?;
+    let base = match (request.tune_max_breaths, &request.estimator) {
+        (Some(_), EstimatorChoice::Ukf(config)) => Some(*config),
+        (Some(_), _) => return Err(EstimateFileError::TuneNeedsUkf),
+        (None, _) => None,
+    };
+    let all: Vec<ConditionSamples> = conditions
+        .iter()
+        .map(|c| ConditionSamples::new(c, &energy))
+        .collect::<Result<_, _>>()?;
+    let cond = &conditions[k];
+    let label = match &cond.marker {
+        Some(m) => format!("condition {k} (marker `{m}`)"),
+        None => format!("condition {k} (before the first marker)"),
+    };
+    if all[k].samples.is_empty() {
+        let reasons: Vec<String> = all[k]
+            .report
+            .rejected
+            .iter()
+            .map(|(r, n)| format!("{n} {r}"))
+            .collect();
+        return Err(EstimateFileError::NoUsableBreaths {
+            path: file,
+            label,
+            breaths: cond.breaths.len(),
+            rejected: if reasons.is_empty() {
+                "none".into()
+            } else {
+                reasons.join(", ")
+            },
+        });
+    }
+
+    let mut choice = request.estimator;
+    let mut tuned = None;
+    if let (Some(max), Some(base)) = (request.tune_max_breaths, base) {
+        let t = tune_on_others(&base, &all, k, max, |plan| {
+            on_event(EstimateEvent::TuneStart(plan));
+        })
+        .map_err(|source| EstimateFileError::Tune {
+            path: file.clone(),
+            source,
+        })?;
+        on_event(EstimateEvent::Tuned(&t));
+        choice = EstimatorChoice::Ukf(t.result.config);
+        tuned = Some(t);
+    }
+
+    // The previous condition's final estimate is the start value of this one.
+    let (est, trace) = estimate_condition(&all, k, &choice)?;
+    if trace.is_empty() {
+        return Err(EstimateFileError::NotEnough {
+            path: file,
+            label,
+            usable: all[k].samples.len(),
+            estimator: est.name(),
+        });
+    }
+    let n_conditions = conditions.len();
+    let marker = cond.marker.clone();
+    Ok(EstimateOutcome {
+        condition: k,
+        marker,
+        label,
+        conditions: n_conditions,
+        estimator: est.name(),
+        unit: energy.unit(),
+        samples: all.into_iter().nth(k).expect("k is a condition"),
+        trace,
+        malformed,
+        malformed_rows,
+        tuned,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use hilbo_core::estimate::Breath;
 
     use super::*;
-    use crate::breaths::split_conditions;
 
     fn recording() -> Vec<Breath> {
         let mut out = Vec::new();

@@ -13,8 +13,10 @@
 //! [`MAX_TUNE_BREATHS`] breaths (the conditions nearest the chosen one
 //! first), so that its time is bounded whatever the file's length.
 //!
-//! The pipeline is [`hilbo_lab::breaths::estimate`] (the tuning is its
-//! [`tune_on_others`]); this module reads the arguments, prints and plots.
+//! The pipeline is [`hilbo_lab::breaths::estimate::estimate_file`] (the
+//! tuning is its [`tune_on_others`](hilbo_lab::breaths::estimate::tune_on_others));
+//! this module maps the arguments to its request, shows progress, prints and
+//! plots.
 //! The SVG plot (`plot`) stays here, not in the library: it is a front-end
 //! concern. The file is read by [`hilbo_lab::breaths`], with the same
 //! breath-line parser and rejection policy as `hilbo run --source file:`: a
@@ -25,15 +27,13 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use clap::ValueEnum;
-use hilbo_core::estimate::tune::TuneResult;
-use hilbo_core::estimate::{EnergyEquation, EnergyPreset, MetabolicUkfConfig};
+use hilbo_core::estimate::{EnergyPreset, MetabolicUkfConfig};
 use hilbo_lab::breaths::estimate::{
-    ConditionSamples, EstimatorChoice, MAX_TUNE_BREATHS, TracePoint, estimate_condition,
-    select_condition, tune_on_others,
+    EstimateEvent, EstimateRequest, EstimatorChoice, MAX_TUNE_BREATHS, TracePoint, estimate_file,
 };
-use hilbo_lab::breaths::{BreathFormat, RejectedRow, read_breaths, split_conditions};
+use hilbo_lab::breaths::{BreathFormat, RejectedRow};
 use serde::Serialize;
 
 /// Which estimator to run.
@@ -63,9 +63,6 @@ pub enum FormatArg {
     /// COSMED Omnia breath table as text (its real-time output).
     CosmedText,
 }
-
-/// The most rejected rows listed (all are counted).
-const MAX_LISTED_ROWS: usize = 100;
 
 /// Energy equation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -169,84 +166,44 @@ impl EstimatorKind {
 /// Run `hilbo estimate`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let path = &args.breaths;
-    let format = match args.format {
-        FormatArg::Auto => None,
-        FormatArg::Csv => Some(BreathFormat::Csv),
-        FormatArg::Cosmed => Some(BreathFormat::CosmedXlsx),
-        FormatArg::Parvo => Some(BreathFormat::ParvoCsv),
-        FormatArg::CosmedText => Some(BreathFormat::CosmedText),
+    let request = EstimateRequest {
+        format: match args.format {
+            FormatArg::Auto => None,
+            FormatArg::Csv => Some(BreathFormat::Csv),
+            FormatArg::Cosmed => Some(BreathFormat::CosmedXlsx),
+            FormatArg::Parvo => Some(BreathFormat::ParvoCsv),
+            FormatArg::CosmedText => Some(BreathFormat::CosmedText),
+        },
+        energy: match args.energy {
+            EnergyArg::Brockway => EnergyPreset::Brockway,
+            EnergyArg::PeronnetMassicotte => EnergyPreset::PeronnetMassicotte,
+            EnergyArg::Weir => EnergyPreset::Weir,
+        },
+        body_mass_kg: args.body_mass,
+        condition: args.condition.clone(),
+        estimator: args.estimator.choice(&args, MetabolicUkfConfig::default()),
+        tune_max_breaths: args.tune.then_some(MAX_TUNE_BREATHS),
     };
-    let recording = read_breaths(path, format)?;
-    let breaths = recording.breaths;
-    let malformed = recording.rejected.len();
-    let mut malformed_rows = recording.rejected;
-    malformed_rows.truncate(MAX_LISTED_ROWS);
-    if malformed > 0 {
-        let first: Vec<String> = malformed_rows
-            .iter()
-            .take(3)
-            .map(|r| format!("row {}: {}", r.row, r.reason))
-            .collect();
-        eprintln!(
-            "hilbo estimate: {} row(s) of {} could not be read and were skipped ({}{})",
-            malformed,
-            path.display(),
-            first.join("; "),
-            if malformed > first.len() { "; ..." } else { "" }
-        );
-    }
-    let mut energy = EnergyEquation::preset(match args.energy {
-        EnergyArg::Brockway => EnergyPreset::Brockway,
-        EnergyArg::PeronnetMassicotte => EnergyPreset::PeronnetMassicotte,
-        EnergyArg::Weir => EnergyPreset::Weir,
-    });
-    if let Some(kg) = args.body_mass {
-        energy = energy.with_body_mass(kg)?;
-    }
-    let conditions = split_conditions(&breaths);
-    if conditions.is_empty() {
-        bail!("{}: no breaths", path.display());
-    }
-    let k = select_condition(&conditions, args.condition.as_deref())
-        .with_context(|| path.display().to_string())?;
-    if args.tune && args.estimator != EstimatorKind::Ukf {
-        bail!("--tune fits the UKF's noise; it needs --estimator ukf");
-    }
-    let all: Vec<ConditionSamples> = conditions
-        .iter()
-        .map(|c| ConditionSamples::new(c, &energy))
-        .collect::<Result<_, _>>()?;
-    let chosen = &all[k];
-    let cond = &conditions[k];
-    let label = match &cond.marker {
-        Some(m) => format!("condition {k} (marker `{m}`)"),
-        None => format!("condition {k} (before the first marker)"),
-    };
-    if chosen.samples.is_empty() {
-        let reasons: Vec<String> = chosen
-            .report
-            .rejected
-            .iter()
-            .map(|(r, n)| format!("{n} {r}"))
-            .collect();
-        bail!(
-            "{}: {label} has no usable breaths ({} breath(s), rejected: {})",
-            path.display(),
-            cond.breaths.len(),
-            if reasons.is_empty() {
-                "none".into()
-            } else {
-                reasons.join(", ")
-            }
-        );
-    }
-
-    let mut ukf_config = MetabolicUkfConfig::default();
-    let mut tuned: Option<TuneResult> = None;
-    if args.tune {
-        let spinner = indicatif::ProgressBar::new_spinner();
-        let mut started = None;
-        let t = tune_on_others(&ukf_config, &all, k, MAX_TUNE_BREATHS, |plan| {
+    let spinner = args.tune.then(indicatif::ProgressBar::new_spinner);
+    let mut started = None;
+    let outcome = estimate_file(path, &request, |event| match event {
+        EstimateEvent::Read { malformed, rows } if malformed > 0 => {
+            let first: Vec<String> = rows
+                .iter()
+                .take(3)
+                .map(|r| format!("row {}: {}", r.row, r.reason))
+                .collect();
+            eprintln!(
+                "hilbo estimate: {} row(s) of {} could not be read and were skipped ({}{})",
+                malformed,
+                path.display(),
+                first.join("; "),
+                if malformed > first.len() { "; ..." } else { "" }
+            );
+        }
+        EstimateEvent::Read { .. } => {}
+        EstimateEvent::TuneStart(plan) => {
+            let Some(spinner) = &spinner else { return };
             spinner.set_message(format!(
                 "tuning the UKF noise on {} breath(s) of {} condition(s){}",
                 plan.breaths,
@@ -262,43 +219,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ));
             spinner.enable_steady_tick(std::time::Duration::from_millis(120));
             started = Some(std::time::Instant::now());
-        });
+        }
+        EstimateEvent::Tuned(t) => {
+            if let Some(spinner) = &spinner {
+                spinner.finish_and_clear();
+            }
+            eprintln!(
+                "hilbo estimate: tuned on {} breath(s) of {} condition(s) in {:.1} s",
+                t.plan.breaths,
+                t.result.recordings,
+                started.map_or(0.0, |s| s.elapsed().as_secs_f64())
+            );
+        }
+        _ => {}
+    });
+    if let Some(spinner) = &spinner {
         spinner.finish_and_clear();
-        let t = t.with_context(|| {
-            format!(
-                "{}: --tune needs other conditions with at least 5 usable breaths",
-                path.display()
-            )
-        })?;
-        eprintln!(
-            "hilbo estimate: tuned on {} breath(s) of {} condition(s) in {:.1} s",
-            t.plan.breaths,
-            t.result.recordings,
-            started.map_or(0.0, |s| s.elapsed().as_secs_f64())
-        );
-        ukf_config = t.result.config;
-        tuned = Some(t.result);
     }
-
-    // The previous condition's final estimate is the start value of this one.
-    let choice = args.estimator.choice(&args, ukf_config);
-    let (est, trace) = estimate_condition(&all, k, &choice)?;
-    let Some(last) = trace.last() else {
-        bail!(
-            "{}: {label}: {} usable breath(s) are not enough for the {} estimator",
-            path.display(),
-            chosen.samples.len(),
-            est.name()
-        );
-    };
+    let outcome = outcome?;
+    let label = &outcome.label;
+    let chosen = &outcome.samples;
+    let last = *outcome.trace.last().expect("the trace is not empty");
 
     let out = Output {
         file: path.display().to_string(),
-        condition: k,
-        marker: cond.marker.clone(),
-        conditions: conditions.len(),
-        estimator: est.name(),
-        unit: energy.unit(),
+        condition: outcome.condition,
+        marker: outcome.marker.clone(),
+        conditions: outcome.conditions,
+        estimator: outcome.estimator,
+        unit: outcome.unit,
         mean: last.mean,
         variance: last.variance,
         accepted: chosen.report.accepted,
@@ -309,9 +258,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .map(|(r, n)| (r.as_str().to_owned(), *n))
             .collect(),
         gaps: chosen.report.gaps.len(),
-        malformed,
-        malformed_rows,
-        tuned: tuned.as_ref().map(|r| Tuned {
+        malformed: outcome.malformed,
+        malformed_rows: outcome.malformed_rows.clone(),
+        tuned: outcome.tuned.as_ref().map(|t| &t.result).map(|r| Tuned {
             measurement_cv: r.config.measurement_cv,
             drift_cv_per_min: r.config.drift_cv_per_min,
             log_likelihood: r.log_likelihood,
@@ -319,7 +268,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             recordings: r.recordings,
             measurements: r.measurements,
         }),
-        trace,
+        trace: outcome.trace.clone(),
     };
 
     if let Some(plot) = &args.plot {
