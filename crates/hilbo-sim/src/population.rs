@@ -63,6 +63,10 @@ pub const POPULATION_SEED: u64 = 0x5055_4c41_0000;
 pub const BOUND_MARGIN: f64 = 0.03;
 /// Seed of member 0 of the mismatched population ([`Population::mismatched`]).
 pub const MISMATCHED_SEED: u64 = 0x4d49_534d_0000;
+
+/// Seed of member 0 of the confirmation population
+/// ([`Population::confirmation`]).
+pub const CONFIRMATION_SEED: u64 = 0x434f_4e46_0000;
 /// Draws per member before giving up on an interior optimum.
 const MAX_DRAWS: usize = 200;
 
@@ -164,9 +168,24 @@ impl Member {
     /// [`SubjectError`] if the space cannot hold a subject, or
     /// [`SubjectError::Search`] if no draw has an interior optimum.
     pub fn draw(index: usize, space: &Space) -> Result<Self, SubjectError> {
+        Self::draw_with(index, space, POPULATION_SEED, &Self::ideal_ranges())
+    }
+
+    /// Member `index` of the confirmation population: the population's
+    /// distributions, drawn from another seed ([`CONFIRMATION_SEED`]).
+    ///
+    /// # Errors
+    /// As [`Member::draw`].
+    pub fn draw_confirmation(index: usize, space: &Space) -> Result<Self, SubjectError> {
+        Self::draw_with(index, space, CONFIRMATION_SEED, &Self::ideal_ranges())
+    }
+
+    /// The ranges of the ideal profile, as fractions of each parameter's
+    /// range: 30-85 % for the peak force, 15-85 % for the others.
+    fn ideal_ranges() -> [(f64, f64); DIM] {
         let mut inner = [(0.15, 0.85); DIM];
         inner[0] = (0.30, 0.85);
-        Self::draw_with(index, space, POPULATION_SEED, &inner)
+        inner
     }
 
     /// Member `index` of the mismatched population: the same distributions
@@ -292,6 +311,20 @@ impl Population {
     pub fn mismatched(space: &Space) -> Result<Self, SubjectError> {
         let members = (0..POPULATION_SIZE)
             .map(|i| Member::draw_mismatched(i, space))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self { members })
+    }
+
+    /// The confirmation population of [`POPULATION_SIZE`] members
+    /// ([`Member::draw_confirmation`]): people drawn like the population's,
+    /// from another seed, kept for confirming on people no study has seen
+    /// a decision taken on the population's halves.
+    ///
+    /// # Errors
+    /// As [`Population::new`].
+    pub fn confirmation(space: &Space) -> Result<Self, SubjectError> {
+        let members = (0..POPULATION_SIZE)
+            .map(|i| Member::draw_confirmation(i, space))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Self { members })
     }
@@ -462,5 +495,32 @@ mod tests {
             .count();
         assert_eq!(inside, 0);
         assert_ne!(mismatched[0].session_seed, ordinary[0].session_seed);
+    }
+
+    /// The confirmation population is other people drawn the same way: no
+    /// member shares a seed or an optimum with the population's, and the
+    /// population's members are unchanged by its existence.
+    #[test]
+    fn the_confirmation_population_is_other_people_drawn_alike() {
+        let s = space();
+        let ordinary: Vec<Member> = (0..6).map(|i| Member::draw(i, &s).unwrap()).collect();
+        let fresh: Vec<Member> = (0..6)
+            .map(|i| Member::draw_confirmation(i, &s).unwrap())
+            .collect();
+        for (a, b) in ordinary.iter().zip(&fresh) {
+            assert_eq!(a.index, b.index);
+            assert_eq!(a.split, b.split);
+            assert_ne!(a.session_seed, b.session_seed);
+            assert_ne!(a.breath_seed, b.breath_seed);
+            assert_ne!(a.subject.optimum(), b.subject.optimum());
+            // The same distributions: inside their documented ranges.
+            assert!((0.10..=0.20).contains(&b.noise_cv), "{}", b.noise_cv);
+            assert!((30.0..=60.0).contains(&b.tau_s), "{}", b.tau_s);
+            assert!(min_bound_distance(b.subject.optimum(), &s) >= BOUND_MARGIN);
+        }
+        assert_eq!(
+            Member::draw_confirmation(3, &s).unwrap().session_seed,
+            fresh[3].session_seed
+        );
     }
 }

@@ -348,3 +348,35 @@ fn the_cmaes_variant_runs_the_protocol_through_the_engine() {
             .any(|s| s["recommended"] != cmaes[0]["recommended"])
     );
 }
+
+/// `--population confirmation` meets other people, drawn alike: the same
+/// member indices and split, other sessions; the report names the
+/// population.
+#[test]
+fn the_confirmation_population_is_other_people() {
+    let main = study(&["--subjects", "all", "--variant", "default"]);
+    let fresh = study(&[
+        "--subjects",
+        "all",
+        "--variant",
+        "default",
+        "--population",
+        "confirmation",
+    ]);
+    assert_eq!(main["population"], "main");
+    assert_eq!(fresh["population"], "confirmation");
+    assert_eq!(main["members"], fresh["members"]);
+    let settings = |r: &serde_json::Value| -> Vec<serde_json::Value> {
+        r["sessions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["recommended"].clone())
+            .collect()
+    };
+    assert_eq!(settings(&main).len(), settings(&fresh).len());
+    assert_ne!(settings(&main), settings(&fresh));
+    let out = hilbo(&["study", "--subjects", "all", "--population", "other"]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("confirmation"), "{}", stderr(&out));
+}

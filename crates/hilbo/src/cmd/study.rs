@@ -85,12 +85,27 @@ use external::ExternalProposer;
 use priors::{Contrast, check_without_prior, member_priors, parse_contrast, prior_kind};
 use report::{CellSummary, StudyReport, markdown};
 
+/// Which population a study meets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PopulationChoice {
+    /// [`Population::new`].
+    Main,
+    /// [`Population::confirmation`].
+    Confirmation,
+}
+
 /// Arguments of `hilbo study`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Which members: `tuning` (even indices), `held-out` (odd) or `all`.
     #[arg(long)]
     subjects: String,
+    /// Which population: `main` (the one every table of `docs/study.md` was
+    /// measured and tuned on) or `confirmation` (forty other people drawn
+    /// the same way, from another seed, for confirming a decision on people
+    /// no study has looked at; with `--subjects all`).
+    #[arg(long, value_enum, default_value_t = PopulationChoice::Main)]
+    population: PopulationChoice,
     /// A built-in configuration: `default`, `fixed-window` (the default with
     /// the fixed window), `earlier-studies` (fixed 2-minute windows,
     /// least squares, outside the engine), `earlier-studies-external` (the
@@ -596,7 +611,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !(args.noise_scale.is_finite() && args.noise_scale > 0.0 && args.noise_scale <= 3.0) {
         bail!("--noise-scale must be in (0, 3], got {}", args.noise_scale);
     }
-    let population = Population::new(&space)?;
+    let population = match args.population {
+        PopulationChoice::Main => Population::new(&space)?,
+        PopulationChoice::Confirmation => Population::confirmation(&space)?,
+    };
     let mut scaled: Vec<Member> = population.subset(subset).into_iter().cloned().collect();
     if let Some(n) = args.limit {
         scaled.truncate(n);
@@ -761,6 +779,11 @@ fn summarise(
     }
     Ok(StudyReport {
         subjects: subset.to_string(),
+        population: match args.population {
+            PopulationChoice::Main => "main",
+            PopulationChoice::Confirmation => "confirmation",
+        }
+        .into(),
         members: members.iter().map(|m| m.index).collect(),
         configs: variants.iter().map(|v| v.label.clone()).collect(),
         budgets: args.budgets.clone(),

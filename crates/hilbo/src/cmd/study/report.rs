@@ -37,6 +37,8 @@ pub struct CellSummary {
 pub struct StudyReport {
     /// The subset.
     pub subjects: String,
+    /// The population (`main` or `confirmation`).
+    pub population: String,
     /// Member indices, in order.
     pub members: Vec<usize>,
     /// Configuration labels, the first is the reference.
@@ -86,7 +88,11 @@ pub fn markdown(r: &StudyReport) -> String {
     s.push_str(&format!(
         "Share of the achievable reduction reached by the recommended setting, {} subjects ({}){}{}, mean / median [95 % bootstrap interval of the mean]\n\n",
         r.members.len(),
-        r.subjects,
+        if r.population == "main" {
+            r.subjects.clone()
+        } else {
+            format!("{}, {} population", r.subjects, r.population)
+        },
         if r.replicates > 1 {
             format!(", each the mean of {} sessions", r.replicates)
         } else {
