@@ -66,6 +66,20 @@ fn pp(v: f64) -> String {
     format!("{:+.1}", 100.0 * v)
 }
 
+/// The header of a table with a column per budget.
+fn budget_header(budgets: &[f64]) -> String {
+    let mut s = String::from("| configuration |");
+    for b in budgets {
+        s.push_str(&format!(" {b} min |"));
+    }
+    s.push_str("\n|---|");
+    for _ in budgets {
+        s.push_str("---|");
+    }
+    s.push('\n');
+    s
+}
+
 /// A paired difference as `mean [CI] / median [CI], better/worse`, in
 /// percentage points.
 fn difference(d: &Described) -> String {
@@ -104,15 +118,7 @@ pub fn markdown(r: &StudyReport) -> String {
             format!(", breath noise x {}", r.noise_scale)
         }
     ));
-    s.push_str("| configuration |");
-    for b in &r.budgets {
-        s.push_str(&format!(" {b} min |"));
-    }
-    s.push_str("\n|---|");
-    for _ in &r.budgets {
-        s.push_str("---|");
-    }
-    s.push('\n');
+    s.push_str(&budget_header(&r.budgets));
     let cell = |c: &str, b: f64| r.cells.iter().find(|x| x.config == c && x.budget_min == b);
     for c in &r.configs {
         s.push_str(&format!("| {c} |"));
@@ -158,15 +164,7 @@ pub fn markdown(r: &StudyReport) -> String {
             "\nPaired difference to {} (percentage points), mean [95 % CI] / median [95 % CI], better / worse subjects\n\n",
             r.configs[0]
         ));
-        s.push_str("| configuration |");
-        for b in &r.budgets {
-            s.push_str(&format!(" {b} min |"));
-        }
-        s.push_str("\n|---|");
-        for _ in &r.budgets {
-            s.push_str("---|");
-        }
-        s.push('\n');
+        s.push_str(&budget_header(&r.budgets));
         for c in &r.configs[1..] {
             s.push_str(&format!("| {c} |"));
             for b in &r.budgets {
