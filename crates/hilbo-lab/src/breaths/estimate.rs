@@ -665,4 +665,71 @@ mod tests {
         let e = tune_on_others(&base, &all, 2, 70, |_| {}).unwrap_err();
         assert!(matches!(e, ConditionError::Tune(_)), "{e}");
     }
+
+    /// The whole pipeline on a file: the malformed row is reported first and
+    /// skipped, the last condition is estimated from the previous one's
+    /// level, a tuning reports its plan and result in order, and bad
+    /// requests are errors naming the file.
+    #[test]
+    fn a_file_goes_through_the_whole_pipeline() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("b.csv");
+        let mut text = String::from("time_s,vo2_ml_min,vco2_ml_min,marker\n");
+        for (i, b) in recording().iter().enumerate() {
+            if i == 5 {
+                text.push_str("12.5,not a number,850\n");
+            }
+            let m = b.marker.clone().unwrap_or_default();
+            text.push_str(&format!(
+                "{},{},{},{m}\n",
+                b.time_s, b.vo2_ml_min, b.vco2_ml_min
+            ));
+        }
+        std::fs::write(&path, text).unwrap();
+        let request = EstimateRequest {
+            format: None,
+            energy: EnergyPreset::Brockway,
+            body_mass_kg: None,
+            condition: None,
+            estimator: EstimatorChoice::Ukf(MetabolicUkfConfig::default()),
+            tune_max_breaths: Some(70),
+        };
+        let mut events = Vec::new();
+        let out = estimate_file(&path, &request, |e| {
+            events.push(match e {
+                EstimateEvent::Read { malformed, .. } => format!("read {malformed}"),
+                EstimateEvent::TuneStart(p) => format!("tune {}", p.breaths),
+                EstimateEvent::Tuned(t) => format!("tuned {}", t.result.recordings),
+            })
+        })
+        .unwrap();
+        assert_eq!(events, ["read 1", "tune 70", "tuned 2"]);
+        assert_eq!((out.condition, out.conditions), (2, 3));
+        assert_eq!(out.marker.as_deref(), Some("c2"));
+        assert_eq!((out.malformed, out.malformed_rows.len()), (1, 1));
+        assert!(out.tuned.is_some());
+        let truth = EnergyEquation::preset(EnergyPreset::Brockway).power(1200.0, 850.0);
+        let last = out.trace.last().unwrap();
+        assert!(
+            (last.mean - truth).abs() < 0.05 * truth,
+            "{} vs {truth}",
+            last.mean
+        );
+
+        let kf = EstimateRequest {
+            estimator: EstimatorChoice::Kf,
+            ..request.clone()
+        };
+        assert!(matches!(
+            estimate_file(&path, &kf, |_| {}),
+            Err(EstimateFileError::TuneNeedsUkf)
+        ));
+        let missing = EstimateRequest {
+            condition: Some("c9".into()),
+            tune_max_breaths: None,
+            ..request
+        };
+        let e = estimate_file(&path, &missing, |_| {}).unwrap_err();
+        assert!(e.to_string().contains("b.csv"), "{e}");
+    }
 }
