@@ -14,7 +14,7 @@ README.md beside this file):
 The data sets are noisy Hartmann-6 samples (noise std 0.38) kept under
 ``data/`` so that the Rust benchmarks read the very same numbers. hilbo's
 figures are read from criterion's output (``target/criterion``) after
-``cargo bench -p hilbo-core --bench proposal`` (and ``--bench mcmc``).
+``cargo bench -p hilbo-core --features parallel --bench proposal`` (and ``--bench mcmc``).
 
 Usage::
 

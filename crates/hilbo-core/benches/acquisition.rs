@@ -1,7 +1,7 @@
 //! Acquisition benchmarks: log-EI evaluation, and the acquisition optimiser
 //! on an analytic toy surrogate in d = 6.
 //!
-//! Run: `cargo bench -p hilbo-core --bench acquisition`.
+//! Run: `cargo bench -p hilbo-core --features parallel --bench acquisition`.
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use hilbo_core::acquisition::{

@@ -2,7 +2,7 @@
 //! measurements (discount 1 - 1/45, every state within 45 steps of the
 //! uniform prior, tolerance 1e-6), and an O(1) lookup.
 //!
-//! `cargo bench -p hilbo-core --bench gittins`
+//! `cargo bench -p hilbo-core --features parallel --bench gittins`
 
 use std::hint::black_box;
 

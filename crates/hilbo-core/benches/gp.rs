@@ -9,7 +9,7 @@
 //!   optimiser: MAP fit + acquisition optimisation);
 //! - `gp_lml_grad/n`: one log-marginal-likelihood value and gradient.
 //!
-//! Run: `cargo bench -p hilbo-core --bench gp`.
+//! Run: `cargo bench -p hilbo-core --features parallel --bench gp`.
 
 use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
 use hilbo_core::acquisition::{

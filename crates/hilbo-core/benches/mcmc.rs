@@ -14,7 +14,7 @@
 //! sample size (the minimum over the hyperparameters) and effective samples
 //! per second of the whole proposal.
 //!
-//! Run: `cargo bench -p hilbo-core --bench mcmc`.
+//! Run: `cargo bench -p hilbo-core --features parallel --bench mcmc`.
 
 use std::hint::black_box;
 use std::path::PathBuf;

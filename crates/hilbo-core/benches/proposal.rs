@@ -12,7 +12,7 @@
 //!
 //! Building and telling the optimiser is setup, outside the timed part.
 //!
-//! Run: `cargo bench -p hilbo-core --bench proposal`.
+//! Run: `cargo bench -p hilbo-core --features parallel --bench proposal`.
 
 use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
 use hilbo_core::optimizer::{Optimizer, OptimizerConfig};
