@@ -220,6 +220,14 @@ pub struct FitParams {
     pub learn_noise: bool,
     /// Priors (default [`HyperPriors::default`]).
     pub priors: HyperPriors,
+    /// Where the lengthscale prior has its mode on each input (unit-cube
+    /// lengthscales, one per input), or `None` (the default) for the
+    /// prior's own mode on every input. The prior of `ln l_k` is moved so
+    /// that its mode is at `ln lengthscale_modes[k]`, its shape unchanged;
+    /// the default start puts every lengthscale at its mode. A population
+    /// prior uses it to centre a new person's lengthscales on the earlier
+    /// people's ([`crate::transfer`]).
+    pub lengthscale_modes: Option<Vec<f64>>,
     /// Boxes (default [`HyperBounds::default`]).
     pub bounds: HyperBounds,
     /// L-BFGS runs of a cold fit, `>= 1` (default 2).
@@ -242,6 +250,7 @@ impl Default for FitParams {
             kernel: KernelKind::Matern52,
             learn_noise: false,
             priors: HyperPriors::default(),
+            lengthscale_modes: None,
             bounds: HyperBounds::default(),
             restarts: 2,
             warm_restarts: 0,
@@ -321,6 +330,17 @@ impl FitParams {
                 });
             }
         }
+        if let Some(modes) = &self.lengthscale_modes {
+            for &l in modes {
+                if !(l.is_finite() && l >= b.lengthscale.lower && l <= b.lengthscale.upper) {
+                    return Err(FitError::BadConfig {
+                        field: "lengthscale_modes",
+                        value: l,
+                        allowed: "inside bounds.lengthscale",
+                    });
+                }
+            }
+        }
         self.lbfgs.validate()?;
         Ok(FitConfig { params: self })
     }
@@ -359,6 +379,16 @@ impl FitConfig {
     /// is checked when it is built, so no check is needed here).
     pub fn with_priors(mut self, priors: HyperPriors) -> Self {
         self.params.priors = priors;
+        self
+    }
+
+    /// The same configuration with the lengthscale prior's mode on each
+    /// input at `modes` ([`FitParams::lengthscale_modes`]), each clamped
+    /// into the lengthscale box (`None` restores the prior's own mode).
+    pub fn with_lengthscale_modes(mut self, modes: Option<Vec<f64>>) -> Self {
+        let b = self.params.bounds.lengthscale;
+        self.params.lengthscale_modes =
+            modes.map(|m| m.into_iter().map(|l| l.clamp(b.lower, b.upper)).collect());
         self
     }
 }
@@ -426,6 +456,8 @@ pub(crate) fn to_data_units(
 struct Problem<'a> {
     ws: LmlWorkspace<'a>,
     priors: HyperPriors,
+    /// Per-input shift of the lengthscale prior in log space (empty: none).
+    shift: Vec<f64>,
     dim: usize,
     evaluations: usize,
 }
@@ -436,7 +468,9 @@ impl Problem<'_> {
         self.evaluations += 1;
         match self.ws.value_and_grad(theta, grad) {
             Ok(lml) => {
-                let lp = self.priors.log_density_theta(self.dim, theta, grad);
+                let lp = self
+                    .priors
+                    .log_density_theta_shifted(self.dim, theta, &self.shift, grad);
                 grad.iter_mut().for_each(|g| *g = -*g);
                 -(lml + lp)
             }
@@ -450,7 +484,12 @@ impl Problem<'_> {
     fn value(&mut self, theta: &[f64], scratch: &mut [f64]) -> f64 {
         self.evaluations += 1;
         match self.ws.value(theta) {
-            Ok(lml) => -(lml + self.priors.log_density_theta(self.dim, theta, scratch)),
+            Ok(lml) => {
+                let lp =
+                    self.priors
+                        .log_density_theta_shifted(self.dim, theta, &self.shift, scratch);
+                -(lml + lp)
+            }
             Err(_) => f64::INFINITY,
         }
     }
@@ -560,9 +599,28 @@ impl FittedGp {
             set(d + 2, b.noise_variance.log(), b.start_noise_variance.log());
         }
 
+        // The lengthscale prior's mode on each input, in log space.
+        let (ls_lo, ls_hi) = b.lengthscale.log();
+        let own_mode = p.priors.lengthscale.log_space_mode();
+        let modes: Vec<f64> = match &p.lengthscale_modes {
+            None => vec![own_mode.clamp(ls_lo, ls_hi); d],
+            Some(m) if m.len() == d => m.iter().map(|l| l.ln().clamp(ls_lo, ls_hi)).collect(),
+            Some(m) => {
+                return Err(FitError::BadConfig {
+                    field: "lengthscale_modes",
+                    value: m.len() as f64,
+                    allowed: "one per input",
+                });
+            }
+        };
+        let ls_shift = match &p.lengthscale_modes {
+            None => Vec::new(),
+            Some(_) => modes.iter().map(|t| t - own_mode).collect(),
+        };
         let mut problem = Problem {
             ws: LmlWorkspace::new(&std_data, p.kernel, p.learn_noise, 0.0, p.jitter)?,
             priors: p.priors,
+            shift: ls_shift,
             dim: d,
             evaluations: 0,
         };
@@ -576,8 +634,7 @@ impl FittedGp {
         let mut candidates: Vec<Vec<f64>> = Vec::with_capacity(n_scored + 1);
         // The prior's mode in log space (ln 0.5 for the default Gamma(3, 6)),
         // kept inside the box.
-        let (ls_lo, ls_hi) = b.lengthscale.log();
-        let mut default_theta = vec![p.priors.lengthscale.log_space_mode().clamp(ls_lo, ls_hi); d];
+        let mut default_theta = modes;
         default_theta.push(0.0);
         default_theta.push(0.0);
         if p.learn_noise {

@@ -27,6 +27,7 @@
 #![warn(missing_docs)]
 
 pub mod acquisition;
+pub mod basis;
 pub mod cmaes;
 pub mod design;
 pub mod estimate;

@@ -42,6 +42,7 @@ use crate::acquisition::{
     AcquisitionError, AcquisitionFunction, AcquisitionKind, AcquisitionOptimizer,
     AcquisitionOptimizerConfig, Prediction, Surrogate, SurrogateObjective,
 };
+use crate::basis::{BasisColumn, MeanFunction, bowl, bowl_with_grad, gls_weights};
 use crate::fit::{FitConfig, FitError, FitParams, FittedGp};
 use crate::gp::{Gp, GpData, GpError, Hyperparameters};
 use crate::kernel::KernelKind;
@@ -180,6 +181,10 @@ pub struct OptimizerState {
     /// The prior's weight `s` in use (absent without a prior).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub prior_weight: Option<f64>,
+    /// The bowl's weight `c` in use (absent without the bowl,
+    /// [`crate::basis`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bowl_weight: Option<f64>,
 }
 
 /// The hyperparameter fit of an optimiser: what a copy that proposed on
@@ -197,6 +202,9 @@ pub struct FitUpdate {
     /// The prior's weight fitted with them (absent without a prior).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub prior_weight: Option<f64>,
+    /// The bowl's weight fitted with them (absent without the bowl).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bowl_weight: Option<f64>,
 }
 
 /// The MAP proposal on `state`, computed on a rebuilt copy of the
@@ -244,6 +252,10 @@ pub struct Optimizer {
     prior_at: Vec<f64>,
     /// The prior's weight `s` (0 without a prior).
     weight: f64,
+    /// `q(u_i)` at every observation (empty without the bowl).
+    bowl_at: Vec<f64>,
+    /// The bowl's weight `c` (0 without the bowl).
+    bowl: f64,
 }
 
 /// The posterior of the latent cost: the model of the residuals plus the
@@ -255,6 +267,10 @@ pub struct Posterior<'a> {
     prior: Option<(&'a PriorMean, f64)>,
     /// `p` at the training points.
     prior_at: &'a [f64],
+    /// The bowl's weight, if the mean has the bowl.
+    bowl: Option<f64>,
+    /// `q` at the training points.
+    bowl_at: &'a [f64],
 }
 
 impl Posterior<'_> {
@@ -277,6 +293,11 @@ impl Posterior<'_> {
                 *m += s * p;
             }
         }
+        if let Some(c) = self.bowl {
+            for (m, q) in means.iter_mut().zip(self.bowl_at) {
+                *m += c * q;
+            }
+        }
         means
     }
 }
@@ -292,6 +313,9 @@ impl Surrogate for Posterior<'_> {
         let mut p = self.gp.predict(x)?;
         if let Some((prior, s)) = self.prior {
             p.mean += s * prior.value(x)?;
+        }
+        if let Some(c) = self.bowl {
+            p.mean += c * bowl(x);
         }
         Ok(p)
     }
@@ -310,6 +334,9 @@ impl Surrogate for Posterior<'_> {
                 *d += s * g;
             }
         }
+        if let Some(c) = self.bowl {
+            p.mean += c * bowl_with_grad(x, c, d_mean);
+        }
         Ok(p)
     }
 
@@ -319,6 +346,12 @@ impl Surrogate for Posterior<'_> {
             let d = self.dim();
             for (i, o) in out.iter_mut().enumerate() {
                 o.mean += s * prior.value(&xs[i * d..(i + 1) * d])?;
+            }
+        }
+        if let Some(c) = self.bowl {
+            let d = self.dim();
+            for (i, o) in out.iter_mut().enumerate() {
+                o.mean += c * bowl(&xs[i * d..(i + 1) * d]);
             }
         }
         Ok(())
@@ -344,7 +377,19 @@ impl Optimizer {
             prior: None,
             prior_at: Vec::new(),
             weight: 0.0,
+            bowl_at: Vec::new(),
+            bowl: 0.0,
         }
+    }
+
+    /// Whether the mean has the bowl ([`crate::basis`]).
+    fn has_bowl(&self) -> bool {
+        self.config.params.mean == MeanFunction::Bowl
+    }
+
+    /// The bowl's weight `c` in use, if the mean has the bowl.
+    pub fn bowl_weight(&self) -> Option<f64> {
+        self.has_bowl().then_some(self.bowl)
     }
 
     /// Use (or, with `None`, stop using) a prior from earlier subjects. The
@@ -409,6 +454,8 @@ impl Optimizer {
             gp,
             prior: self.prior.as_ref().map(|p| (p, self.weight)),
             prior_at: &self.prior_at,
+            bowl: self.bowl_weight(),
+            bowl_at: &self.bowl_at,
         })
     }
 
@@ -454,13 +501,16 @@ impl Optimizer {
         if let Some(gp) = self.model.as_mut() {
             // Same hyperparameters until the next refit: extend the factor in
             // O(n^2); a failure only drops the model, which is then rebuilt.
-            let y = mean - self.weight * p.unwrap_or(0.0);
+            let y = mean - self.weight * p.unwrap_or(0.0) - self.bowl * bowl(&u);
             if gp.append(&u, y, noise).is_err() {
                 self.model = None;
             }
         }
         if let Some(p) = p {
             self.prior_at.push(p);
+        }
+        if self.has_bowl() {
+            self.bowl_at.push(bowl(&u));
         }
         self.observations.push(Observation {
             x: x.to_vec(),
@@ -478,6 +528,9 @@ impl Optimizer {
         let mut y: Vec<f64> = self.observations.iter().map(|o| o.mean).collect();
         if self.prior.is_some() {
             y = residuals(&y, &self.prior_at, self.weight);
+        }
+        if self.has_bowl() {
+            y = residuals(&y, &self.bowl_at, self.bowl);
         }
         let v: Vec<f64> = self
             .observations
@@ -502,12 +555,59 @@ impl Optimizer {
         }
         let data = self.data()?;
         let cold = self.refits % self.config.params.cold_refit_every == 0;
+        // A population prior may centre the lengthscales on the earlier
+        // people's ([`crate::transfer::PriorLengthscales`]).
+        let modes = self
+            .prior
+            .as_ref()
+            .and_then(|p| p.spec().lengthscale_modes());
+        let shifted;
+        let fit_config = match modes {
+            None => &self.config.fit,
+            Some(m) => {
+                shifted = self.config.fit.clone().with_lengthscale_modes(Some(m));
+                &shifted
+            }
+        };
         let fitted = match (&self.hyperparameters, cold) {
-            (Some(h), false) => FittedGp::fit_warm(data.clone(), &self.config.fit, h)?,
-            _ => FittedGp::fit(data.clone(), &self.config.fit)?,
+            (Some(h), false) => FittedGp::fit_warm(data.clone(), fit_config, h)?,
+            _ => FittedGp::fit(data.clone(), fit_config)?,
         };
         let mut h = fitted.hyperparameters().clone();
-        if let Some(prior) = &self.prior {
+        if self.has_bowl() {
+            // Kernel fitted on the residuals under the last weights; then
+            // the weights and the constant by their closed form under it.
+            let gp = Gp::new(data, &h, JitterPolicy::default())?;
+            let y: Vec<f64> = self.observations.iter().map(|o| o.mean).collect();
+            let mut columns = Vec::with_capacity(2);
+            if let Some(prior) = &self.prior {
+                let st = &prior.spec().settings;
+                columns.push(BasisColumn {
+                    values: &self.prior_at,
+                    prior: Some((st.weight_mean, st.weight_sd)),
+                    lower: 0.0,
+                    upper: crate::transfer::MAX_WEIGHT,
+                    fallback: st.weight_mean,
+                });
+            }
+            columns.push(BasisColumn {
+                values: &self.bowl_at,
+                prior: None,
+                lower: 0.0,
+                upper: f64::INFINITY,
+                fallback: 0.0,
+            });
+            let (m, w) = gls_weights(&gp, &y, &columns)?;
+            if self.prior.is_some() {
+                self.weight = w[0];
+            }
+            self.bowl = w[w.len() - 1];
+            // With every weight at 0 the fitted constant is kept, as for
+            // the prior alone: the model is then the constant-mean model.
+            if self.bowl > 0.0 || (self.prior.is_some() && self.weight > 0.0) {
+                h = crate::transfer::with_mean(&h, m)?;
+            }
+        } else if let Some(prior) = &self.prior {
             // Kernel fitted on the residuals under the last weight; then the
             // weight and the constant by their closed form under that kernel.
             let gp = Gp::new(data, &h, JitterPolicy::default())?;
@@ -668,6 +768,8 @@ impl Optimizer {
             gp: self.model.as_ref().ok_or(OptimizerError::NoData)?,
             prior: self.prior.as_ref().map(|p| (p, self.weight)),
             prior_at: &self.prior_at,
+            bowl: self.bowl_weight(),
+            bowl_at: &self.bowl_at,
         };
         let mut objective = SurrogateObjective::new(&gp, function)?;
         let optimum = self.acquisition.optimize(&mut objective, &starts)?;
@@ -766,6 +868,7 @@ impl Optimizer {
             fitted_on: self.fitted_on,
             refits: self.refits,
             prior_weight: self.prior_weight(),
+            bowl_weight: self.bowl_weight(),
         }
     }
 
@@ -805,8 +908,16 @@ impl Optimizer {
         self.hyperparameters = fit.hyperparameters;
         self.fitted_on = fit.fitted_on;
         self.refits = fit.refits;
+        if self.has_bowl() != fit.bowl_weight.is_some() {
+            return Err(OptimizerError::BadState(
+                "the fit and the optimiser disagree on whether the mean has the bowl".into(),
+            ));
+        }
         if let Some(s) = fit.prior_weight {
             self.weight = s;
+        }
+        if let Some(c) = fit.bowl_weight {
+            self.bowl = c;
         }
         self.model = None;
         Ok(())
@@ -823,6 +934,7 @@ impl Optimizer {
             refits: self.refits,
             prior: self.prior().cloned(),
             prior_weight: self.prior_weight(),
+            bowl_weight: self.bowl_weight(),
         }
     }
 
@@ -849,6 +961,19 @@ impl Optimizer {
                 )));
             }
             opt.weight = s;
+        }
+        if opt.has_bowl() != state.bowl_weight.is_some() {
+            return Err(OptimizerError::BadState(
+                "a mean with the bowl needs its weight and a weight the bowl".into(),
+            ));
+        }
+        if let Some(c) = state.bowl_weight {
+            if !(c.is_finite() && c >= 0.0) {
+                return Err(OptimizerError::BadState(format!(
+                    "bowl weight {c} is not finite and >= 0"
+                )));
+            }
+            opt.bowl = c;
         }
         for o in &state.observations {
             opt.tell(&o.x, o.mean, o.variance)?;

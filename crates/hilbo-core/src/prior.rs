@@ -281,9 +281,23 @@ impl HyperPriors {
     /// its gradient *added* to `grad`. `dim` is `d`; the noise term is used
     /// when `theta.len() == d + 3`.
     pub(crate) fn log_density_theta(&self, dim: usize, theta: &[f64], grad: &mut [f64]) -> f64 {
+        self.log_density_theta_shifted(dim, theta, &[], grad)
+    }
+
+    /// As [`HyperPriors::log_density_theta`], with the prior of `ln l_k`
+    /// moved by `shift[k]` in log space (its density at `ln l_k - shift[k]`;
+    /// an empty `shift` moves none).
+    pub(crate) fn log_density_theta_shifted(
+        &self,
+        dim: usize,
+        theta: &[f64],
+        shift: &[f64],
+        grad: &mut [f64],
+    ) -> f64 {
         let mut total = 0.0;
         for k in 0..dim {
-            let (v, g) = self.lengthscale.log_density_log_space(theta[k]);
+            let t = theta[k] - shift.get(k).copied().unwrap_or(0.0);
+            let (v, g) = self.lengthscale.log_density_log_space(t);
             total += v;
             grad[k] += g;
         }

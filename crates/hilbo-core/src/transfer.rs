@@ -42,6 +42,15 @@
 //! `s p(x) + g(x)`; the uncertainty of `p` and of `s` is not added to the
 //! posterior variance.
 //!
+//! With [`PriorLengthscales::Population`] the earlier people also inform
+//! the kernel of `g`: the session's lengthscale prior is moved, parameter
+//! by parameter, so that its mode is at the pooled model's lengthscale
+//! ([`crate::fit::FitParams::lengthscale_modes`]; a hierarchical prior on
+//! the hyperparameters with the population's values as its centre, as in
+//! the pre-trained priors of Wang et al. 2024). Eight exploration points in
+//! six dimensions hardly determine six lengthscales; a hundred and more
+//! pooled evaluations do.
+//!
 //! Why this and not an ensemble of the earlier subjects' models (RGPE,
 //! Feurer, Letham and Bakshy 2018): with 8-40 noisy evaluations per person
 //! in six dimensions, each earlier person's own model is weak, and a
@@ -52,6 +61,9 @@
 //! # References
 //! - C. E. Rasmussen and C. K. I. Williams (2006), *Gaussian Processes for
 //!   Machine Learning*, 2.7 (explicit basis functions).
+//! - Z. Wang, G. E. Dahl, K. Swersky, C. Lee, Z. Nado, J. Gilmer, J. Snoek
+//!   and Z. Ghahramani (2024), Pre-trained Gaussian processes for Bayesian
+//!   optimization, JMLR 25 (HyperBO).
 //! - M. Feurer, B. Letham and E. Bakshy (2018), Scalable meta-learning for
 //!   Bayesian optimization using ranking-weighted Gaussian process
 //!   ensembles, AutoML workshop (RGPE).
@@ -111,7 +123,23 @@ pub struct PriorSubject {
     pub variance: Vec<f64>,
 }
 
-/// The weight prior `N(weight_mean, weight_sd^2)` and the fit's seed.
+/// Where a new person's lengthscales are drawn towards.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PriorLengthscales {
+    /// The session's own lengthscale prior, the same on every parameter
+    /// (the default).
+    #[default]
+    Own,
+    /// The session's lengthscale prior moved, parameter by parameter, so
+    /// that its mode is at the pooled model's lengthscale of that parameter
+    /// (its shape unchanged): what the earlier people's landscapes say about
+    /// how fast the cost changes along each parameter.
+    Population,
+}
+
+/// The weight prior `N(weight_mean, weight_sd^2)`, the lengthscales' centre
+/// and the fit's seed.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PriorSettings {
@@ -120,6 +148,9 @@ pub struct PriorSettings {
     pub weight_mean: f64,
     /// Prior sd `tau` of the weight, in `(0, 10]` (default 0.5).
     pub weight_sd: f64,
+    /// Where the residual GP's lengthscales are drawn towards (default
+    /// [`PriorLengthscales::Own`]).
+    pub lengthscales: PriorLengthscales,
     /// Seed of the pooled fit's starts.
     pub seed: u64,
 }
@@ -129,6 +160,7 @@ impl Default for PriorSettings {
         Self {
             weight_mean: 1.0,
             weight_sd: 0.5,
+            lengthscales: PriorLengthscales::Own,
             seed: 0,
         }
     }
@@ -274,6 +306,16 @@ impl PopulationPrior {
     /// The input dimension.
     pub fn dim(&self) -> usize {
         self.hyperparameters.dim()
+    }
+
+    /// The modes of the new person's lengthscale priors: the pooled model's
+    /// lengthscales with [`PriorLengthscales::Population`], `None` (the
+    /// session's own prior) with [`PriorLengthscales::Own`].
+    pub fn lengthscale_modes(&self) -> Option<Vec<f64>> {
+        match self.settings.lengthscales {
+            PriorLengthscales::Own => None,
+            PriorLengthscales::Population => Some(self.hyperparameters.lengthscales().to_vec()),
+        }
     }
 }
 

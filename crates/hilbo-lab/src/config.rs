@@ -822,6 +822,13 @@ fn check_prior(
             "fitted with prior.weight_mean and prior.weight_sd",
         ));
     }
+    if fitted.settings.lengthscales != p.lengthscales {
+        return Err(bad(
+            "prior.fitted",
+            "another prior.lengthscales",
+            "fitted with prior.lengthscales",
+        ));
+    }
     if config.mcmc {
         return Err(bad(
             "mcmc",

@@ -8,6 +8,7 @@
 //! weight_mean = 1.0   # prior mean of the weight s, in [0, 3]
 //! weight_sd = 0.5     # its prior sd, in (0, 10]
 //! guided = 0          # exploration points placed by the prior, in 0..exploration
+//! lengthscales = "own" # or "population": centre the lengthscales on the earlier people's
 //! ```
 //!
 //! `guided = K` replaces the last `K` of the `exploration = n` Sobol points
@@ -41,7 +42,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use hilbo_core::space::Space;
-use hilbo_core::transfer::{PopulationPrior, PriorSettings, PriorSubject};
+use hilbo_core::transfer::{PopulationPrior, PriorLengthscales, PriorSettings, PriorSubject};
 
 use crate::config::{ConfigError, ExperimentConfig};
 use crate::engine::EvaluationRecord;
@@ -60,6 +61,11 @@ pub struct PriorSpec {
     /// Exploration points placed by the prior, in `0..n` for `exploration =
     /// n` (default 0: a Sobol design).
     pub guided: usize,
+    /// Where the new person's lengthscales are drawn towards: `own` (the
+    /// session's lengthscale prior, the default) or `population` (that
+    /// prior centred, parameter by parameter, on the pooled model's
+    /// lengthscales; [`PriorLengthscales`]).
+    pub lengthscales: PriorLengthscales,
     /// The prior fitted from `from` when the session was created (written
     /// by [`PriorSpec::load`]; kept in the journal's config).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -74,6 +80,7 @@ impl Default for PriorSpec {
             weight_mean: d.weight_mean,
             weight_sd: d.weight_sd,
             guided: 0,
+            lengthscales: d.lengthscales,
             fitted: None,
         }
     }
@@ -172,6 +179,7 @@ impl PriorSpec {
         let s = PriorSettings {
             weight_mean: self.weight_mean,
             weight_sd: self.weight_sd,
+            lengthscales: self.lengthscales,
             seed,
         };
         s.check().map_err(|e| match e {

@@ -89,6 +89,23 @@ def test_seeds_kernels_and_options():
     assert BRANIN.contains(opt.ask())
 
 
+def test_the_bowl_mean_function_is_an_option():
+    # Branin rises steeply towards two faces of its box: the bowl's weight
+    # is positive, so the posterior differs from the constant-mean model's.
+    bowl = hilbo.Optimizer(BRANIN, mean="bowl")
+    constant = hilbo.Optimizer(BRANIN)
+    assert bowl.options["mean"] == "bowl" and constant.options["mean"] == "constant"
+    for x in BRANIN.sobol(8):
+        bowl.tell(x, branin(x), 1e-4)
+        constant.tell(x, branin(x), 1e-4)
+    x = bowl.ask()
+    assert BRANIN.contains(x)
+    corner = np.array([[-5.0, 0.0]])
+    assert not np.array_equal(bowl.posterior(corner)[0], constant.posterior(corner)[0])
+    with pytest.raises(ValueError, match="mean"):
+        hilbo.Optimizer(BRANIN, mean="round")
+
+
 def test_mcmc_proposals():
     opt = hilbo.Optimizer(BRANIN, mcmc={"samples": 4, "burn_in": 8})
     assert opt.mcmc

@@ -345,3 +345,53 @@ fn single_point_and_duplicates_with_zero_variance_fit() {
     let p = m.predict(&[0.5, 0.2]).unwrap();
     assert!(close(p.mean, 3.0, 0.0, 1e-2) && p.variance >= 0.0);
 }
+
+/// The lengthscale prior moved per input: with three points in two
+/// dimensions the fit follows the modes it is given (short along the first
+/// input, long along the second, and the other way round); a mode per
+/// input is required and each must lie in the lengthscale box.
+#[test]
+fn lengthscale_modes_move_the_prior_per_input() {
+    let truth = Hyperparameters::new(KernelKind::Matern52, vec![0.5, 0.5], 1.0, 0.0, 0.0).unwrap();
+    let data = draw_from_gp(&truth, 3, 0.05, 11);
+    let fit_with = |modes: Option<Vec<f64>>| {
+        let config = FitConfig::default().with_lengthscale_modes(modes);
+        FittedGp::fit(data.clone(), &config)
+            .unwrap()
+            .hyperparameters()
+            .lengthscales()
+            .to_vec()
+    };
+    let a = fit_with(Some(vec![0.1, 2.0]));
+    assert!(a[0] < 0.3 && a[1] > 1.0, "{a:?}");
+    let b = fit_with(Some(vec![2.0, 0.1]));
+    assert!(b[0] > 1.0 && b[1] < 0.3, "{b:?}");
+    // Modes at the prior's own mode fit as no modes at all.
+    let own = FitParams::default()
+        .priors
+        .lengthscale
+        .log_space_mode()
+        .exp();
+    for (x, y) in fit_with(Some(vec![own, own])).iter().zip(fit_with(None)) {
+        assert!((x - y).abs() < 1e-6 * y, "{x} vs {y}");
+    }
+    let wrong = FitConfig::default().with_lengthscale_modes(Some(vec![0.5]));
+    assert!(matches!(
+        FittedGp::fit(data.clone(), &wrong),
+        Err(FitError::BadConfig {
+            field: "lengthscale_modes",
+            ..
+        })
+    ));
+    let outside = FitParams {
+        lengthscale_modes: Some(vec![0.5, 1000.0]),
+        ..FitParams::default()
+    };
+    assert!(matches!(
+        outside.check(),
+        Err(FitError::BadConfig {
+            field: "lengthscale_modes",
+            ..
+        })
+    ));
+}

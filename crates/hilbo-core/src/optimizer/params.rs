@@ -52,6 +52,9 @@ pub struct OptimizerParams {
     /// rules compare with) is chosen among the observed points (default
     /// `posterior_mean`).
     pub incumbent: IncumbentRule,
+    /// The GP's mean function besides a population prior (default
+    /// `constant`; `bowl`, [`crate::basis`]).
+    pub mean: MeanFunction,
 }
 
 /// The GP model, acquisition search and incumbent of a proposer, the part of
@@ -77,6 +80,11 @@ pub struct ModelOptions {
     pub fresh_candidates: bool,
     /// The incumbent rule (thesis: lowest posterior mean).
     pub incumbent: IncumbentRule,
+    /// The mean function, or `None` for the front end's default: a
+    /// constant for the simulations (the thesis's model), the bowl
+    /// ([`crate::basis`]) for a live session of engine protocol 4 or later.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mean: Option<MeanFunction>,
 }
 
 impl Default for ModelOptions {
@@ -99,6 +107,7 @@ impl ModelOptions {
             incumbent_start: true,
             fresh_candidates: false,
             incumbent: IncumbentRule::PosteriorMean,
+            mean: None,
         }
     }
 
@@ -141,6 +150,9 @@ impl ModelOptions {
         if let IncumbentRule::Penalised { kappa } = self.incumbent {
             id.push_str(&format!("-pen{kappa}"));
         }
+        if self.mean == Some(MeanFunction::Bowl) {
+            id.push_str("-bowl");
+        }
         id
     }
 
@@ -164,6 +176,7 @@ impl ModelOptions {
         params.incumbent_start = self.incumbent_start;
         params.fresh_candidates = self.fresh_candidates;
         params.incumbent = self.incumbent;
+        params.mean = self.mean.unwrap_or_default();
         Ok(())
     }
 }
@@ -210,6 +223,7 @@ impl Default for OptimizerParams {
             incumbent_start: true,
             fresh_candidates: false,
             incumbent: IncumbentRule::PosteriorMean,
+            mean: MeanFunction::Constant,
         }
     }
 }

@@ -339,3 +339,79 @@ fn duplicate_points_and_zero_variance_work() {
     assert!(opt.space().check(&p.x).is_ok());
     assert!(p.acquisition.is_finite());
 }
+
+fn bowl_params() -> OptimizerParams {
+    OptimizerParams {
+        mean: MeanFunction::Bowl,
+        ..OptimizerParams::default()
+    }
+}
+
+/// A cost that rises from the centre of the unit square, with a valley
+/// off-centre: the bowl's weight is fitted near the data's curvature, the
+/// next proposal is inside the box, and a resumed optimiser and a proposal
+/// beside the loop reproduce it exactly.
+#[test]
+fn the_bowl_is_fitted_resumed_and_adopted_exactly() {
+    let cost = |u: &[f64]| {
+        300.0 + 40.0 * crate::basis::bowl(u)
+            - 8.0 * (-((u[0] - 0.6).powi(2) + (u[1] - 0.4).powi(2)) / 0.02).exp()
+    };
+    let space = Space::unit_cube(2);
+    let mut opt = Optimizer::new(space, bowl_params().check().unwrap());
+    for u in crate::design::sobol(10, 2, 3) {
+        opt.tell(&u, cost(&u), 1.0).unwrap();
+    }
+    let (p, fit) = propose_on_state(opt.state()).unwrap();
+    let own = opt.ask().unwrap();
+    assert_eq!(p, own);
+    let c = opt.bowl_weight().unwrap();
+    assert!(c > 20.0 && c < 60.0, "bowl weight {c}");
+    assert!(
+        own.x.iter().all(|v| (0.05..=0.95).contains(v)),
+        "{:?}",
+        own.x
+    );
+    let mut adopted = Optimizer::from_state(opt.state()).unwrap();
+    adopted.adopt_fit(fit.clone()).unwrap();
+    assert_eq!(fit.bowl_weight, Some(c));
+    opt.tell(&own.x, cost(&own.x), 1.0).unwrap();
+    adopted.tell(&own.x, cost(&own.x), 1.0).unwrap();
+    let json = serde_json::to_string(&opt.state()).unwrap();
+    let state: OptimizerState = serde_json::from_str(&json).unwrap();
+    assert!(state.bowl_weight.is_some());
+    let mut again = Optimizer::from_state(state).unwrap();
+    let a = opt.ask().unwrap();
+    assert_eq!(again.ask().unwrap(), a);
+    assert_eq!(adopted.ask().unwrap(), a);
+    // The weight and the mean function must agree.
+    let mut bad: OptimizerState = serde_json::from_str(&json).unwrap();
+    bad.bowl_weight = None;
+    assert!(Optimizer::from_state(bad).is_err());
+    let mut bad: OptimizerState = serde_json::from_str(&json).unwrap();
+    bad.bowl_weight = Some(-1.0);
+    assert!(Optimizer::from_state(bad).is_err());
+    let plain = serde_json::to_string(
+        &Optimizer::new(Space::unit_cube(2), OptimizerConfig::default()).state(),
+    )
+    .unwrap();
+    assert!(!plain.contains("bowl"), "{plain}");
+}
+
+/// Data that fall from the centre to the faces give the bowl no weight,
+/// and the model and its proposals are then the constant-mean model's, bit
+/// for bit.
+#[test]
+fn an_inverted_bowl_gets_no_weight_and_the_constant_model_s_proposals() {
+    let cost = |u: &[f64]| 300.0 - 40.0 * crate::basis::bowl(u);
+    let mut with = Optimizer::new(Space::unit_cube(2), bowl_params().check().unwrap());
+    let mut without = Optimizer::new(Space::unit_cube(2), OptimizerConfig::default());
+    for u in crate::design::sobol(8, 2, 3) {
+        with.tell(&u, cost(&u), 1.0).unwrap();
+        without.tell(&u, cost(&u), 1.0).unwrap();
+    }
+    let a = with.ask().unwrap();
+    assert_eq!(with.bowl_weight(), Some(0.0));
+    assert_eq!(a, without.ask().unwrap());
+    assert_eq!(with.hyperparameters(), without.hyperparameters());
+}

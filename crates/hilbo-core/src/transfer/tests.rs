@@ -127,6 +127,7 @@ fn the_weight_is_the_posterior_mode() {
         weight_mean: 1.0,
         weight_sd: 0.5,
         seed: 0,
+        ..PriorSettings::default()
     };
     let log_post = |m: f64, s: f64| {
         let r = residuals(&y, &p, s);
@@ -317,4 +318,30 @@ fn bad_subjects_and_settings_are_named() {
     assert!(e.to_string().contains("weight_sd"), "{e}");
     let mut opt = Optimizer::new(Space::unit_cube(3), params().check().unwrap());
     assert!(opt.set_prior(Some(fitted())).is_err());
+}
+
+/// `lengthscales = population` hands the pooled model's lengthscales to the
+/// new person's fit as the modes of their priors; `own` hands none.
+#[test]
+fn population_lengthscales_are_the_pooled_model_s() {
+    let own = PopulationPrior::fit(&population(), 2, PriorSettings::default()).unwrap();
+    assert_eq!(own.lengthscale_modes(), None);
+    let settings = PriorSettings {
+        lengthscales: PriorLengthscales::Population,
+        ..PriorSettings::default()
+    };
+    let pop = PopulationPrior::fit(&population(), 2, settings).unwrap();
+    assert_eq!(
+        pop.lengthscale_modes().as_deref(),
+        Some(pop.hyperparameters.lengthscales())
+    );
+    // The setting travels with the journaled prior.
+    let json = serde_json::to_string(&pop).unwrap();
+    let back: PopulationPrior = serde_json::from_str(&json).unwrap();
+    assert_eq!(back.settings.lengthscales, PriorLengthscales::Population);
+    // A prior written before the setting existed reads as `own`.
+    let old = json.replace(",\"lengthscales\":\"population\"", "");
+    assert_ne!(old, json);
+    let back: PopulationPrior = serde_json::from_str(&old).unwrap();
+    assert_eq!(back.settings.lengthscales, PriorLengthscales::Own);
 }

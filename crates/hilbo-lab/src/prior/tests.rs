@@ -152,6 +152,13 @@ fn bad_journals_and_fields_are_named() {
         "{e}"
     );
     spec.weight_sd = 0.5;
+    // A prior fitted for one choice of lengthscales is refused for the other.
+    let mut other_ls = spec.clone();
+    other_ls.lengthscales = PriorLengthscales::Population;
+    let mut c = short(1);
+    c.prior = Some(other_ls);
+    let e = c.check().unwrap_err().to_string();
+    assert!(e.contains("prior.lengthscales"), "{e}");
     let mut c = short(1);
     c.prior = Some(spec);
     c.clone().check().unwrap();

@@ -17,6 +17,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use hilbo_core::basis::MeanFunction;
 use hilbo_core::kernel::KernelKind;
 use hilbo_core::optimizer::IncumbentRule;
 use hilbo_core::prior::LengthscalePrior;
@@ -119,6 +120,10 @@ pub struct Args {
     /// posterior standard deviations (0: lowest posterior mean, the thesis).
     #[arg(long, default_value_t = 0.0)]
     incumbent_kappa: f64,
+    /// GP mean function: constant (thesis) or bowl (a constant and a
+    /// fitted curvature rising from the centre of the box to its faces).
+    #[arg(long, default_value = "constant")]
+    mean: String,
     /// Optimiser: gp (the GP with the stopping rule, default) or cmaes (the
     /// CMA-ES protocol: fixed windows of N, generations told at once, the
     /// CMA-ES mean as the estimated minimum; `--rule` and `--threshold` are
@@ -213,7 +218,10 @@ fn model_options(args: &Args) -> anyhow::Result<ModelOptions> {
         "--incumbent-kappa must be finite and >= 0, got {}",
         args.incumbent_kappa
     );
+    let mean: MeanFunction = serde_json::from_value(serde_json::Value::String(args.mean.clone()))
+        .map_err(|_| anyhow::anyhow!("--mean must be constant or bowl"))?;
     Ok(ModelOptions {
+        mean: (mean == MeanFunction::Bowl).then_some(mean),
         kernel,
         lengthscale_prior,
         signal_prior_sigma: args.signal_prior_sigma,

@@ -658,6 +658,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut p = priors.get(&(prior_kind(&args, &v.label), m.index))?.clone();
         p.settings.weight_mean = spec.weight_mean;
         p.settings.weight_sd = spec.weight_sd;
+        p.settings.lengthscales = spec.lengthscales;
         Some(p)
     };
     let done = std::sync::atomic::AtomicUsize::new(0);
