@@ -51,6 +51,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use hilbo_core::basis::MeanFunction;
 use hilbo_core::design::sobol;
 use hilbo_core::estimate::{EnergyEquation, EnergyPreset, MetabolicUkfConfig};
 use hilbo_core::mcmc::{McmcConfig, McmcParams};
@@ -326,12 +327,41 @@ impl RecommendationSpec {
     }
 }
 
-/// The optimiser's settings for a session: the thesis's proposer settings
-/// with the session's seed and the config's `[model]`.
+/// The mean function of a session of engine protocol `protocol` whose
+/// `[model]` names none: the bowl ([`hilbo_core::basis`]) from protocol 4
+/// on for MAP proposals, a constant before (so a journal written with an
+/// older protocol replays with the model it was run with) and with
+/// `mcmc = true` (the MCMC proposals' model). The bowl is the default
+/// because, on the held-out half of the population study, it raised the
+/// default session's share of the achievable reduction by 8-9 points at
+/// 8, 16 and 40 minutes, intervals clear of zero (`docs/study.md`).
+pub fn default_mean(config: &ExperimentConfig, protocol: u32) -> MeanFunction {
+    match config.model.mean {
+        Some(m) => m,
+        None if protocol >= 4 && !config.mcmc => MeanFunction::Bowl,
+        None => MeanFunction::Constant,
+    }
+}
+
+/// The optimiser's settings for a new session (engine protocol
+/// [`crate::engine::PROTOCOL`]): the thesis's proposer settings with the
+/// session's seed and the config's `[model]` ([`default_mean`] when it
+/// names no mean function).
 ///
 /// # Errors
 /// A `[model]` field out of range, named `model.<field>`.
 pub fn optimizer_params(config: &ExperimentConfig) -> Result<OptimizerParams, ConfigError> {
+    optimizer_params_for(config, crate::engine::PROTOCOL)
+}
+
+/// As [`optimizer_params`], for a session of engine protocol `protocol`.
+///
+/// # Errors
+/// As [`optimizer_params`].
+pub fn optimizer_params_for(
+    config: &ExperimentConfig,
+    protocol: u32,
+) -> Result<OptimizerParams, ConfigError> {
     let mut params = OptimizerParams {
         seed: config.seed,
         ..OptimizerParams::default()
@@ -344,6 +374,7 @@ pub fn optimizer_params(config: &ExperimentConfig) -> Result<OptimizerParams, Co
         } => bad(format!("model.{field}"), value, allowed),
         other => bad("model", "", other.to_string()),
     })?;
+    params.mean = default_mean(config, protocol);
     params
         .clone()
         .check()
@@ -710,6 +741,13 @@ impl ExperimentConfig {
             0.05,
             10.0,
         )?;
+        if self.mcmc && self.model.mean == Some(hilbo_core::basis::MeanFunction::Bowl) {
+            return Err(bad(
+                "model.mean",
+                "bowl",
+                "\"constant\" with mcmc = true (the MCMC proposals have a constant mean)",
+            ));
+        }
         let optimizer = optimizer_params(&self)?;
         let mcmc_chain = McmcParams {
             samples: self.mcmc_samples,

@@ -11,15 +11,35 @@ fn the_model_section_reaches_the_optimiser_and_is_checked() {
     let p = optimizer_params(&c).unwrap();
     assert_eq!(p.kernel, hilbo_core::kernel::KernelKind::SquaredExponential);
     assert!(p.fresh_candidates && p.incumbent_start);
+    let b = ExperimentConfig::from_toml("[model]\nmean = \"bowl\"\n").unwrap();
+    assert_eq!(
+        optimizer_params(&b).unwrap().mean,
+        hilbo_core::basis::MeanFunction::Bowl
+    );
     assert_eq!(p.seed, 7);
-    // The default is the thesis's model, with the seed as before.
+    // The default is the thesis's model with the bowl mean function, with
+    // the seed as before; a journal of protocol 3 or older, and a session
+    // with MCMC proposals, have the thesis's constant mean.
     let d = optimizer_params(&ExperimentConfig::default()).unwrap();
     assert_eq!(
         d,
         OptimizerParams {
             seed: 1,
+            mean: MeanFunction::Bowl,
             ..OptimizerParams::default()
         }
+    );
+    let old = optimizer_params_for(&ExperimentConfig::default(), 3).unwrap();
+    assert_eq!(old.mean, MeanFunction::Constant);
+    let mcmc = ExperimentConfig::from_toml("mcmc = true\n").unwrap();
+    assert_eq!(
+        optimizer_params(&mcmc).unwrap().mean,
+        MeanFunction::Constant
+    );
+    let named = ExperimentConfig::from_toml("[model]\nmean = \"constant\"\n").unwrap();
+    assert_eq!(
+        optimizer_params(&named).unwrap().mean,
+        MeanFunction::Constant
     );
     for (text, field) in [
         (
@@ -28,6 +48,8 @@ fn the_model_section_reaches_the_optimiser_and_is_checked() {
         ),
         ("[model]\nkernal = \"se\"\n", "kernal"),
         ("[model]\nkernel = \"rbf\"\n", "rbf"),
+        ("[model]\nmean = \"round\"\n", "round"),
+        ("mcmc = true\n[model]\nmean = \"bowl\"\n", "model.mean"),
     ] {
         let msg = match ExperimentConfig::from_toml(text) {
             Ok(c) => c.check().err().map(|e| e.to_string()).unwrap_or_default(),

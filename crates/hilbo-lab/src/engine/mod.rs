@@ -157,7 +157,7 @@ use serde::{Deserialize, Serialize};
 
 use hilbo_core::Estimate;
 use hilbo_core::estimate::{BreathFilter, BreathFilterConfig, MetabolicUkf};
-use hilbo_core::optimizer::{Incumbent, Optimizer, Proposal};
+use hilbo_core::optimizer::{Incumbent, Optimizer, OptimizerParams, Proposal};
 use hilbo_core::stopping::{CheckedRuleConfig, EvaluationProtocol, GittinsCache};
 
 use crate::config::CheckedExperiment;
@@ -222,7 +222,10 @@ pub enum Phase {
 /// `[recommendation] rule` ([`crate::config::RecommendationSpec::rule_for`]);
 /// an older journal recommends (and validates) with `lowest-mean`, as it
 /// was run.
-pub const PROTOCOL: u32 = 3;
+/// 4 gives the GP the bowl mean function when the config's `[model]` names
+/// none ([`crate::config::default_mean`]); an older journal proposes with a
+/// constant mean, as it was run.
+pub const PROTOCOL: u32 = 4;
 
 /// Seconds of session time after which a MAP proposal computed beside the
 /// loop that has not arrived raises [`AlarmKind::ProposalLate`] (once per
@@ -472,6 +475,25 @@ impl Engine {
         self.config.budget_s()
     }
 
+    /// Rebuild the (still empty) optimiser with the mean function of the
+    /// session's protocol when it is not the one of a new session
+    /// ([`crate::config::default_mean`]): an older journal proposes as it
+    /// was run.
+    fn use_protocol_model(&mut self) -> Result<(), EngineError> {
+        let mean = crate::config::default_mean(self.config.raw(), self.protocol);
+        if mean == self.config.optimizer_params().mean {
+            return Ok(());
+        }
+        let params = OptimizerParams {
+            mean,
+            ..self.config.optimizer_params().clone()
+        };
+        let mut optimizer = Optimizer::new(self.config.search_space().clone(), params.check()?);
+        optimizer.set_prior(self.config.prior().cloned())?;
+        self.optimizer = optimizer;
+        Ok(())
+    }
+
     /// Handle one event.
     pub fn handle(&mut self, event: &Event) -> Vec<Action> {
         let mut out = Vec::new();
@@ -491,6 +513,9 @@ impl Engine {
             } => {
                 if self.phase == Phase::Idle {
                     self.protocol = *protocol;
+                    if let Err(e) = self.use_protocol_model() {
+                        self.alarm(AlarmKind::ProposalFailed, e.to_string(), &mut out);
+                    }
                     self.map_beside = *map_beside && !self.inline_only;
                     self.time_s = *time_s;
                     self.last_breath_s = *time_s;

@@ -898,3 +898,36 @@ fn max_breath_gap_s_is_checked() {
     assert_eq!(c.check().unwrap().max_breath_gap_s(), 120.0);
     assert_eq!(ExperimentConfig::default().max_breath_gap_s, 60.0);
 }
+
+/// A new session's GP has the bowl mean function; a journal of engine
+/// protocol 3 or older starts with the constant mean it was run with, and
+/// a config that names its mean function keeps it under every protocol.
+#[test]
+fn the_mean_function_follows_the_session_s_protocol() {
+    use hilbo_core::basis::MeanFunction;
+    let mean_after_start = |config: ExperimentConfig, protocol: u32| {
+        let mut engine = Engine::new(config.check().unwrap()).unwrap();
+        engine.handle(&Event::Start {
+            time_s: 0.0,
+            protocol,
+            map_beside: false,
+        });
+        engine.optimizer().config().params().mean
+    };
+    assert_eq!(
+        mean_after_start(ExperimentConfig::default(), PROTOCOL),
+        MeanFunction::Bowl
+    );
+    assert_eq!(
+        mean_after_start(ExperimentConfig::default(), 3),
+        MeanFunction::Constant
+    );
+    assert_eq!(
+        mean_after_start(ExperimentConfig::default(), 0),
+        MeanFunction::Constant
+    );
+    let named = ExperimentConfig::from_toml("[model]\nmean = \"bowl\"\n").unwrap();
+    assert_eq!(mean_after_start(named, 3), MeanFunction::Bowl);
+    let constant = ExperimentConfig::from_toml("[model]\nmean = \"constant\"\n").unwrap();
+    assert_eq!(mean_after_start(constant, PROTOCOL), MeanFunction::Constant);
+}

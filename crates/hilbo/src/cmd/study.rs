@@ -92,6 +92,8 @@ pub enum PopulationChoice {
     Main,
     /// [`Population::confirmation`].
     Confirmation,
+    /// [`Population::mismatched`].
+    Corner,
 }
 
 /// Arguments of `hilbo study`.
@@ -103,7 +105,11 @@ pub struct Args {
     /// Which population: `main` (the one every table of `docs/study.md` was
     /// measured and tuned on) or `confirmation` (forty other people drawn
     /// the same way, from another seed, for confirming a decision on people
-    /// no study has looked at; with `--subjects all`).
+    /// no study has looked at; with `--subjects all`) or `corner` (the
+    /// mismatched population of `--mismatched-prior`: every ideal in the top
+    /// 70-85 % of its range, so every member's best setting lies towards
+    /// one corner of the box, for checking that a decision does not rest on
+    /// best settings near the centre).
     #[arg(long, value_enum, default_value_t = PopulationChoice::Main)]
     population: PopulationChoice,
     /// A built-in configuration: `default`, `fixed-window` (the default with
@@ -485,8 +491,8 @@ enum Proposals {
 
 /// The earlier studies' protocol on `member`: the exploration design of
 /// `base`, 2-minute windows, the fixed-tau least-squares estimate, MAP
-/// proposals (or those of the program `proposer`), the incumbent
-/// recommended.
+/// proposals of a constant-mean GP (or those of the program `proposer`),
+/// the incumbent recommended.
 fn run_earlier_studies(
     label: &str,
     base: &ExperimentConfig,
@@ -501,9 +507,15 @@ fn run_earlier_studies(
     let energy = *checked.energy();
     let mut stream = stream_of(member);
     let mut proposals = match proposer {
+        // The earlier studies' GP (BoTorch's SingleTaskGP) has a constant
+        // mean, whatever the engine's default.
         None => Proposals::Map(Box::new(Optimizer::new(
             space.clone(),
-            checked.optimizer_params().clone().check()?,
+            hilbo_core::optimizer::OptimizerParams {
+                mean: hilbo_core::basis::MeanFunction::Constant,
+                ..checked.optimizer_params().clone()
+            }
+            .check()?,
         ))),
         Some(cmd) => Proposals::External(ExternalProposer::spawn(cmd, member.session_seed)?),
     };
@@ -614,6 +626,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let population = match args.population {
         PopulationChoice::Main => Population::new(&space)?,
         PopulationChoice::Confirmation => Population::confirmation(&space)?,
+        PopulationChoice::Corner => Population::mismatched(&space)?,
     };
     let mut scaled: Vec<Member> = population.subset(subset).into_iter().cloned().collect();
     if let Some(n) = args.limit {
@@ -783,6 +796,7 @@ fn summarise(
         population: match args.population {
             PopulationChoice::Main => "main",
             PopulationChoice::Confirmation => "confirmation",
+            PopulationChoice::Corner => "corner",
         }
         .into(),
         members: members.iter().map(|m| m.index).collect(),
