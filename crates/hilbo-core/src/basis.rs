@@ -35,7 +35,11 @@
 //! ```
 //!
 //! ([`gls_weights`]); a weight outside its box is fixed at the bound and
-//! the others are solved again. The constant is flat and unbounded.
+//! the others are solved again. The constant is flat and unbounded. A
+//! population prior without the bowl keeps its own two-column closed form
+//! ([`crate::transfer::weight_posterior`], the same solution), whose
+//! arithmetic the journals of earlier sessions with a prior were decided
+//! with, so they replay bit for bit.
 //!
 //! # References
 //! - C. E. Rasmussen and C. K. I. Williams (2006), *Gaussian Processes for
