@@ -415,3 +415,22 @@ fn an_inverted_bowl_gets_no_weight_and_the_constant_model_s_proposals() {
     assert_eq!(a, without.ask().unwrap());
     assert_eq!(with.hyperparameters(), without.hyperparameters());
 }
+
+/// The bowl's weight cannot be told apart from the constant with one
+/// observation, or with every observation at one setting: it is then 0,
+/// and proposals are still inside the space with a finite acquisition.
+#[test]
+fn the_bowl_with_one_setting_gets_no_weight() {
+    let mut one = Optimizer::new(space(), bowl_params().check().unwrap());
+    one.tell(&[0.2, 1.0], 2.0, 0.01).unwrap();
+    let p = one.ask().unwrap();
+    assert!(one.space().check(&p.x).is_ok() && p.acquisition.is_finite());
+    assert_eq!(one.bowl_weight(), Some(0.0));
+    let mut same = Optimizer::new(space(), bowl_params().check().unwrap());
+    for y in [2.0, 2.5, 1.5] {
+        same.tell(&[0.9, -1.0], y, 0.0).unwrap();
+    }
+    let p = same.ask().unwrap();
+    assert!(same.space().check(&p.x).is_ok() && p.acquisition.is_finite());
+    assert_eq!(same.bowl_weight(), Some(0.0));
+}
