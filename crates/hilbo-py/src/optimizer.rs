@@ -403,6 +403,11 @@ impl PyOptimizer {
             overlay(&OptimizerParams::default(), &overrides, "Optimizer")?;
         let config = params.check().map_err(optimizer_error)?;
         let mcmc = mcmc_arg(mcmc, seed)?;
+        if mcmc.is_some() && config.params().mean != hilbo_core::basis::MeanFunction::Constant {
+            return Err(value_error(
+                "mean = \"bowl\" needs MAP proposals (mcmc=None): the fully Bayesian proposal has a constant mean",
+            ));
+        }
         Ok(Self::from_optimizer(
             Optimizer::new(space.inner.clone(), config),
             mcmc,

@@ -104,6 +104,8 @@ def test_the_bowl_mean_function_is_an_option():
     assert not np.array_equal(bowl.posterior(corner)[0], constant.posterior(corner)[0])
     with pytest.raises(ValueError, match="mean"):
         hilbo.Optimizer(BRANIN, mean="round")
+    with pytest.raises(ValueError, match="bowl.*MAP"):
+        hilbo.Optimizer(BRANIN, mean="bowl", mcmc=True)
 
 
 def test_mcmc_proposals():

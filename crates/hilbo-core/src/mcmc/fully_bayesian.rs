@@ -329,6 +329,14 @@ pub fn fully_bayesian_proposal(
     cancel: Option<&AtomicBool>,
 ) -> Result<FullyBayesianProposal, McmcError> {
     let config = state.params.clone().check()?;
+    if state.params.mean != crate::basis::MeanFunction::Constant {
+        return Err(McmcError::UnsupportedModel(
+            "the bowl mean function (mean = \"bowl\")",
+        ));
+    }
+    if state.prior.is_some() {
+        return Err(McmcError::UnsupportedModel("a prior from earlier subjects"));
+    }
     if state.observations.is_empty() {
         return Err(McmcError::NoData);
     }

@@ -89,6 +89,12 @@ pub enum McmcError {
     /// There are no observations to condition on.
     #[error("a fully Bayesian model needs at least one observation")]
     NoData,
+    /// The state's model is one the fully Bayesian proposal does not have
+    /// (its GP has a constant mean).
+    #[error(
+        "the fully Bayesian proposal has a constant mean and no prior: {0} needs MAP proposals"
+    )]
+    UnsupportedModel(&'static str),
     /// The run was cancelled through its flag.
     #[error("the sampler was cancelled")]
     Cancelled,

@@ -336,6 +336,14 @@ fn fully_bayesian_proposal_is_inside_the_space_and_reproducible() {
         compute_fully_bayesian(&empty, &small_chain()),
         Err(McmcError::NoData)
     ));
+    // A state whose mean has the bowl is refused, not proposed on as if it
+    // had a constant mean.
+    let mut with_bowl = state.clone();
+    with_bowl.params.mean = crate::basis::MeanFunction::Bowl;
+    with_bowl.bowl_weight = Some(0.0);
+    let e = compute_fully_bayesian(&with_bowl, &small_chain()).unwrap_err();
+    assert!(matches!(e, McmcError::UnsupportedModel(_)));
+    assert!(e.to_string().contains("bowl"), "{e}");
 }
 
 /// 1-D test function on [0, 1].
