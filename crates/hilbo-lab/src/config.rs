@@ -741,10 +741,14 @@ impl ExperimentConfig {
             0.05,
             10.0,
         )?;
-        if self.mcmc && self.model.mean == Some(hilbo_core::basis::MeanFunction::Bowl) {
+        if let Some(mean) = self
+            .model
+            .mean
+            .filter(|m| self.mcmc && *m != hilbo_core::basis::MeanFunction::Constant)
+        {
             return Err(bad(
                 "model.mean",
-                "bowl",
+                mean.name(),
                 "\"constant\" with mcmc = true (the MCMC proposals have a constant mean)",
             ));
         }
