@@ -35,20 +35,7 @@
 //! ```
 //!
 //! ([`gls_weights`]); a weight outside its box is fixed at the bound and
-//! the others are solved again.
-//!
-//! # One curvature per parameter
-//!
-//! With [`MeanFunction::BowlAxes`] the bowl has a weight per parameter,
-//! `sum_k c_k (u_k - 1/2)^2`, for landscapes that are steep along some
-//! parameters and nearly flat along others (a timing against a curvature
-//! of the profile). Six curvatures are poorly determined by the first
-//! dozen noisy evaluations, so they are fitted in two steps, an empirical
-//! Bayes shrinkage: first the common curvature `c` of [`MeanFunction::Bowl`]
-//! as above, then every `c_k` by the same least squares with the prior
-//! `N(c, (AXES_SPREAD c)^2)` and the box `c_k >= 0`. With few data the
-//! curvatures stay near the common one; at `c = 0` they are all 0 and the
-//! model is the constant-mean model. The constant is flat and unbounded. A
+//! the others are solved again. The constant is flat and unbounded. A
 //! population prior without the bowl keeps its own two-column closed form
 //! ([`crate::transfer::weight_posterior`], the same solution), whose
 //! arithmetic the journals of earlier sessions with a prior were decided
@@ -74,47 +61,6 @@ pub enum MeanFunction {
     Constant,
     /// A constant and the bowl `c q(u)`, `c >= 0` (module docs).
     Bowl,
-    /// A constant and a bowl with a curvature per parameter,
-    /// `sum_k c_k (u_k - 1/2)^2`, `c_k >= 0`, each shrunk towards the
-    /// common curvature of [`MeanFunction::Bowl`] (module docs).
-    BowlAxes,
-}
-
-impl MeanFunction {
-    /// The name as written in a config (`constant`, `bowl`, `bowl_axes`).
-    pub fn name(self) -> &'static str {
-        match self {
-            MeanFunction::Constant => "constant",
-            MeanFunction::Bowl => "bowl",
-            MeanFunction::BowlAxes => "bowl_axes",
-        }
-    }
-}
-
-/// The spread of the per-parameter curvatures of
-/// [`MeanFunction::BowlAxes`] around the common one: each `c_k` has the
-/// prior `N(c, (AXES_SPREAD c)^2)`, `c` the common curvature fitted first.
-pub const AXES_SPREAD: f64 = 0.4;
-
-/// `(u_k - 1/2)^2`, the bowl's term along parameter `k`.
-pub fn axis_term(u: &[f64], k: usize) -> f64 {
-    (u[k] - 0.5) * (u[k] - 0.5)
-}
-
-/// The bowl with a curvature per parameter, `sum_k c_k (u_k - 1/2)^2`.
-pub fn axes_bowl(u: &[f64], c: &[f64]) -> f64 {
-    u.iter()
-        .zip(c)
-        .map(|(v, ck)| ck * (v - 0.5) * (v - 0.5))
-        .sum()
-}
-
-/// [`axes_bowl`] and its gradient added to `grad`.
-pub fn axes_bowl_with_grad(u: &[f64], c: &[f64], grad: &mut [f64]) -> f64 {
-    for ((g, v), ck) in grad.iter_mut().zip(u).zip(c) {
-        *g += ck * 2.0 * (v - 0.5);
-    }
-    axes_bowl(u, c)
 }
 
 /// The bowl `q(u) = sum_k (u_k - 1/2)^2` at a unit-cube point.

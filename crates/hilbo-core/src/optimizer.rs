@@ -42,10 +42,7 @@ use crate::acquisition::{
     AcquisitionError, AcquisitionFunction, AcquisitionKind, AcquisitionOptimizer,
     AcquisitionOptimizerConfig, Prediction, Surrogate, SurrogateObjective,
 };
-use crate::basis::{
-    AXES_SPREAD, BasisColumn, MeanFunction, axes_bowl, axes_bowl_with_grad, axis_term, bowl,
-    bowl_with_grad, gls_weights,
-};
+use crate::basis::{BasisColumn, MeanFunction, bowl, bowl_with_grad, gls_weights};
 use crate::fit::{FitConfig, FitError, FitParams, FittedGp};
 use crate::gp::{Gp, GpData, GpError, Hyperparameters};
 use crate::kernel::KernelKind;
@@ -188,10 +185,6 @@ pub struct OptimizerState {
     /// [`crate::basis`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bowl_weight: Option<f64>,
-    /// The per-parameter curvatures in use (absent unless the mean is
-    /// [`MeanFunction::BowlAxes`]).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub bowl_axes: Option<Vec<f64>>,
 }
 
 /// The hyperparameter fit of an optimiser: what a copy that proposed on
@@ -212,10 +205,6 @@ pub struct FitUpdate {
     /// The bowl's weight fitted with them (absent without the bowl).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bowl_weight: Option<f64>,
-    /// The per-parameter curvatures fitted with them (absent unless the
-    /// mean is [`MeanFunction::BowlAxes`]).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub bowl_axes: Option<Vec<f64>>,
 }
 
 /// The MAP proposal on `state`, computed on a rebuilt copy of the
@@ -267,72 +256,6 @@ pub struct Optimizer {
     bowl_at: Vec<f64>,
     /// The bowl's weight `c` (0 without the bowl).
     bowl: f64,
-    /// `(u_ik - 1/2)^2`, one column per parameter (empty unless the mean
-    /// is [`MeanFunction::BowlAxes`]).
-    axes_at: Vec<Vec<f64>>,
-    /// The per-parameter curvatures `c_k` (empty unless
-    /// [`MeanFunction::BowlAxes`]).
-    axes: Vec<f64>,
-}
-
-/// The bowl term of a posterior's mean.
-#[derive(Debug, Clone, Copy)]
-enum BowlTerm<'a> {
-    None,
-    /// `c q(u)`, with `q` at the training points.
-    Common {
-        c: f64,
-        at: &'a [f64],
-    },
-    /// `sum_k c_k (u_k - 1/2)^2`, with the terms at the training points
-    /// (one column per parameter).
-    Axes {
-        c: &'a [f64],
-        at: &'a [Vec<f64>],
-    },
-}
-
-impl<'a> BowlTerm<'a> {
-    fn new(
-        mean: MeanFunction,
-        c: f64,
-        at: &'a [f64],
-        axes: &'a [f64],
-        axes_at: &'a [Vec<f64>],
-    ) -> Self {
-        match mean {
-            MeanFunction::Constant => BowlTerm::None,
-            MeanFunction::Bowl => BowlTerm::Common { c, at },
-            MeanFunction::BowlAxes => BowlTerm::Axes {
-                c: axes,
-                at: axes_at,
-            },
-        }
-    }
-
-    fn value(&self, x: &[f64]) -> Option<f64> {
-        match *self {
-            BowlTerm::None => None,
-            BowlTerm::Common { c, .. } => Some(c * bowl(x)),
-            BowlTerm::Axes { c, .. } => Some(axes_bowl(x, c)),
-        }
-    }
-
-    fn value_with_grad(&self, x: &[f64], grad: &mut [f64]) -> Option<f64> {
-        match *self {
-            BowlTerm::None => None,
-            BowlTerm::Common { c, .. } => Some(c * bowl_with_grad(x, c, grad)),
-            BowlTerm::Axes { c, .. } => Some(axes_bowl_with_grad(x, c, grad)),
-        }
-    }
-
-    fn at_training(&self, i: usize) -> Option<f64> {
-        match *self {
-            BowlTerm::None => None,
-            BowlTerm::Common { c, at } => Some(c * at[i]),
-            BowlTerm::Axes { c, at } => Some(c.iter().zip(at).map(|(ck, col)| ck * col[i]).sum()),
-        }
-    }
 }
 
 /// The posterior of the latent cost: the model of the residuals plus the
@@ -344,8 +267,10 @@ pub struct Posterior<'a> {
     prior: Option<(&'a PriorMean, f64)>,
     /// `p` at the training points.
     prior_at: &'a [f64],
-    /// The bowl, if the mean has one.
-    bowl: BowlTerm<'a>,
+    /// The bowl's weight, if the mean has the bowl.
+    bowl: Option<f64>,
+    /// `q` at the training points.
+    bowl_at: &'a [f64],
 }
 
 impl Posterior<'_> {
@@ -368,9 +293,9 @@ impl Posterior<'_> {
                 *m += s * p;
             }
         }
-        for (i, m) in means.iter_mut().enumerate() {
-            if let Some(b) = self.bowl.at_training(i) {
-                *m += b;
+        if let Some(c) = self.bowl {
+            for (m, q) in means.iter_mut().zip(self.bowl_at) {
+                *m += c * q;
             }
         }
         means
@@ -389,8 +314,8 @@ impl Surrogate for Posterior<'_> {
         if let Some((prior, s)) = self.prior {
             p.mean += s * prior.value(x)?;
         }
-        if let Some(b) = self.bowl.value(x) {
-            p.mean += b;
+        if let Some(c) = self.bowl {
+            p.mean += c * bowl(x);
         }
         Ok(p)
     }
@@ -409,8 +334,8 @@ impl Surrogate for Posterior<'_> {
                 *d += s * g;
             }
         }
-        if let Some(b) = self.bowl.value_with_grad(x, d_mean) {
-            p.mean += b;
+        if let Some(c) = self.bowl {
+            p.mean += c * bowl_with_grad(x, c, d_mean);
         }
         Ok(p)
     }
@@ -423,10 +348,10 @@ impl Surrogate for Posterior<'_> {
                 o.mean += s * prior.value(&xs[i * d..(i + 1) * d])?;
             }
         }
-        let d = self.dim();
-        for (i, o) in out.iter_mut().enumerate() {
-            if let Some(b) = self.bowl.value(&xs[i * d..(i + 1) * d]) {
-                o.mean += b;
+        if let Some(c) = self.bowl {
+            let d = self.dim();
+            for (i, o) in out.iter_mut().enumerate() {
+                o.mean += c * bowl(&xs[i * d..(i + 1) * d]);
             }
         }
         Ok(())
@@ -439,11 +364,6 @@ impl Optimizer {
         let priors = config.params.priors(space.dim());
         config.fit = config.fit.with_priors(priors);
         let acquisition = AcquisitionOptimizer::new(config.acquisition.clone());
-        let axes = if config.params.mean == MeanFunction::BowlAxes {
-            space.dim()
-        } else {
-            0
-        };
         Self {
             space,
             config,
@@ -459,41 +379,17 @@ impl Optimizer {
             weight: 0.0,
             bowl_at: Vec::new(),
             bowl: 0.0,
-            axes_at: vec![Vec::new(); axes],
-            axes: vec![0.0; axes],
         }
     }
 
-    /// Whether the mean has a bowl ([`crate::basis`]), common or per
-    /// parameter (whose first step is the common one).
+    /// Whether the mean has the bowl ([`crate::basis`]).
     fn has_bowl(&self) -> bool {
-        self.config.params.mean != MeanFunction::Constant
+        self.config.params.mean == MeanFunction::Bowl
     }
 
-    /// Whether the bowl has a curvature per parameter.
-    fn has_axes(&self) -> bool {
-        self.config.params.mean == MeanFunction::BowlAxes
-    }
-
-    /// The bowl's (common) weight `c` in use, if the mean has a bowl.
+    /// The bowl's weight `c` in use, if the mean has the bowl.
     pub fn bowl_weight(&self) -> Option<f64> {
         self.has_bowl().then_some(self.bowl)
-    }
-
-    /// The per-parameter curvatures in use, if the mean is
-    /// [`MeanFunction::BowlAxes`].
-    pub fn bowl_axes(&self) -> Option<Vec<f64>> {
-        self.has_axes().then(|| self.axes.clone())
-    }
-
-    fn bowl_term(&self) -> BowlTerm<'_> {
-        BowlTerm::new(
-            self.config.params.mean,
-            self.bowl,
-            &self.bowl_at,
-            &self.axes,
-            &self.axes_at,
-        )
     }
 
     /// Use (or, with `None`, stop using) a prior from earlier subjects. The
@@ -558,7 +454,8 @@ impl Optimizer {
             gp,
             prior: self.prior.as_ref().map(|p| (p, self.weight)),
             prior_at: &self.prior_at,
-            bowl: self.bowl_term(),
+            bowl: self.bowl_weight(),
+            bowl_at: &self.bowl_at,
         })
     }
 
@@ -601,15 +498,10 @@ impl Optimizer {
             Some(prior) => Some(prior.value(&u)?),
             None => None,
         };
-        let b = if self.has_axes() {
-            axes_bowl(&u, &self.axes)
-        } else {
-            self.bowl * bowl(&u)
-        };
         if let Some(gp) = self.model.as_mut() {
             // Same hyperparameters until the next refit: extend the factor in
             // O(n^2); a failure only drops the model, which is then rebuilt.
-            let y = mean - self.weight * p.unwrap_or(0.0) - b;
+            let y = mean - self.weight * p.unwrap_or(0.0) - self.bowl * bowl(&u);
             if gp.append(&u, y, noise).is_err() {
                 self.model = None;
             }
@@ -619,9 +511,6 @@ impl Optimizer {
         }
         if self.has_bowl() {
             self.bowl_at.push(bowl(&u));
-        }
-        for (k, col) in self.axes_at.iter_mut().enumerate() {
-            col.push(axis_term(&u, k));
         }
         self.observations.push(Observation {
             x: x.to_vec(),
@@ -640,11 +529,7 @@ impl Optimizer {
         if self.prior.is_some() {
             y = residuals(&y, &self.prior_at, self.weight);
         }
-        if self.has_axes() {
-            for (col, c) in self.axes_at.iter().zip(&self.axes) {
-                y = residuals(&y, col, *c);
-            }
-        } else if self.has_bowl() {
+        if self.has_bowl() {
             y = residuals(&y, &self.bowl_at, self.bowl);
         }
         let v: Vec<f64> = self
@@ -712,40 +597,14 @@ impl Optimizer {
                 upper: f64::INFINITY,
                 fallback: 0.0,
             });
-            let (mut m, w) = gls_weights(&gp, &y, &columns)?;
+            let (m, w) = gls_weights(&gp, &y, &columns)?;
             if self.prior.is_some() {
                 self.weight = w[0];
             }
             self.bowl = w[w.len() - 1];
-            let mut any = self.bowl > 0.0;
-            if self.has_axes() {
-                // The second step: a curvature per parameter, each with
-                // the prior N(c, (AXES_SPREAD c)^2) ([`crate::basis`]).
-                if self.bowl > 0.0 {
-                    let sd = AXES_SPREAD * self.bowl;
-                    columns.pop();
-                    columns.extend(self.axes_at.iter().map(|col| BasisColumn {
-                        values: col,
-                        prior: Some((self.bowl, sd)),
-                        lower: 0.0,
-                        upper: f64::INFINITY,
-                        fallback: self.bowl,
-                    }));
-                    let (m2, w2) = gls_weights(&gp, &y, &columns)?;
-                    m = m2;
-                    let first = usize::from(self.prior.is_some());
-                    if self.prior.is_some() {
-                        self.weight = w2[0];
-                    }
-                    self.axes = w2[first..].to_vec();
-                } else {
-                    self.axes.iter_mut().for_each(|c| *c = 0.0);
-                }
-                any = self.axes.iter().any(|&c| c > 0.0);
-            }
             // With every weight at 0 the fitted constant is kept, as for
             // the prior alone: the model is then the constant-mean model.
-            if any || (self.prior.is_some() && self.weight > 0.0) {
+            if self.bowl > 0.0 || (self.prior.is_some() && self.weight > 0.0) {
                 h = crate::transfer::with_mean(&h, m)?;
             }
         } else if let Some(prior) = &self.prior {
@@ -909,13 +768,8 @@ impl Optimizer {
             gp: self.model.as_ref().ok_or(OptimizerError::NoData)?,
             prior: self.prior.as_ref().map(|p| (p, self.weight)),
             prior_at: &self.prior_at,
-            bowl: BowlTerm::new(
-                self.config.params.mean,
-                self.bowl,
-                &self.bowl_at,
-                &self.axes,
-                &self.axes_at,
-            ),
+            bowl: self.bowl_weight(),
+            bowl_at: &self.bowl_at,
         };
         let mut objective = SurrogateObjective::new(&gp, function)?;
         let optimum = self.acquisition.optimize(&mut objective, &starts)?;
@@ -1015,7 +869,6 @@ impl Optimizer {
             refits: self.refits,
             prior_weight: self.prior_weight(),
             bowl_weight: self.bowl_weight(),
-            bowl_axes: self.bowl_axes(),
         }
     }
 
@@ -1052,45 +905,22 @@ impl Optimizer {
                 "the fit and the optimiser disagree on whether there is a prior".into(),
             ));
         }
+        self.hyperparameters = fit.hyperparameters;
+        self.fitted_on = fit.fitted_on;
+        self.refits = fit.refits;
         if self.has_bowl() != fit.bowl_weight.is_some() {
             return Err(OptimizerError::BadState(
                 "the fit and the optimiser disagree on whether the mean has the bowl".into(),
             ));
         }
-        let axes = self.checked_axes(fit.bowl_axes)?;
-        self.hyperparameters = fit.hyperparameters;
-        self.fitted_on = fit.fitted_on;
-        self.refits = fit.refits;
         if let Some(s) = fit.prior_weight {
             self.weight = s;
         }
         if let Some(c) = fit.bowl_weight {
             self.bowl = c;
         }
-        if let Some(a) = axes {
-            self.axes = a;
-        }
         self.model = None;
         Ok(())
-    }
-
-    /// Per-parameter curvatures of a state or fit, checked against the
-    /// mean function and the space.
-    fn checked_axes(&self, axes: Option<Vec<f64>>) -> Result<Option<Vec<f64>>, OptimizerError> {
-        if self.has_axes() != axes.is_some() {
-            return Err(OptimizerError::BadState(
-                "a bowl with a curvature per parameter needs its curvatures, and curvatures that bowl".into(),
-            ));
-        }
-        if let Some(a) = &axes {
-            if a.len() != self.space.dim() || a.iter().any(|c| !(c.is_finite() && *c >= 0.0)) {
-                return Err(OptimizerError::BadState(format!(
-                    "per-parameter curvatures {a:?}: need {} values, finite and >= 0",
-                    self.space.dim()
-                )));
-            }
-        }
-        Ok(axes)
     }
 
     /// Everything needed to rebuild this optimiser exactly.
@@ -1105,7 +935,6 @@ impl Optimizer {
             prior: self.prior().cloned(),
             prior_weight: self.prior_weight(),
             bowl_weight: self.bowl_weight(),
-            bowl_axes: self.bowl_axes(),
         }
     }
 
@@ -1145,9 +974,6 @@ impl Optimizer {
                 )));
             }
             opt.bowl = c;
-        }
-        if let Some(a) = opt.checked_axes(state.bowl_axes)? {
-            opt.axes = a;
         }
         for o in &state.observations {
             opt.tell(&o.x, o.mean, o.variance)?;

@@ -741,14 +741,10 @@ impl ExperimentConfig {
             0.05,
             10.0,
         )?;
-        if let Some(mean) = self
-            .model
-            .mean
-            .filter(|m| self.mcmc && *m != hilbo_core::basis::MeanFunction::Constant)
-        {
+        if self.mcmc && self.model.mean == Some(hilbo_core::basis::MeanFunction::Bowl) {
             return Err(bad(
                 "model.mean",
-                mean.name(),
+                "bowl",
                 "\"constant\" with mcmc = true (the MCMC proposals have a constant mean)",
             ));
         }

@@ -150,10 +150,8 @@ impl ModelOptions {
         if let IncumbentRule::Penalised { kappa } = self.incumbent {
             id.push_str(&format!("-pen{kappa}"));
         }
-        match self.mean {
-            Some(MeanFunction::Bowl) => id.push_str("-bowl"),
-            Some(MeanFunction::BowlAxes) => id.push_str("-axes"),
-            _ => {}
+        if self.mean == Some(MeanFunction::Bowl) {
+            id.push_str("-bowl");
         }
         id
     }

@@ -218,11 +218,10 @@ fn model_options(args: &Args) -> anyhow::Result<ModelOptions> {
         "--incumbent-kappa must be finite and >= 0, got {}",
         args.incumbent_kappa
     );
-    let mean: MeanFunction =
-        serde_json::from_value(serde_json::Value::String(args.mean.clone()))
-            .map_err(|_| anyhow::anyhow!("--mean must be constant, bowl or bowl_axes"))?;
+    let mean: MeanFunction = serde_json::from_value(serde_json::Value::String(args.mean.clone()))
+        .map_err(|_| anyhow::anyhow!("--mean must be constant or bowl"))?;
     Ok(ModelOptions {
-        mean: (mean != MeanFunction::Constant).then_some(mean),
+        mean: (mean == MeanFunction::Bowl).then_some(mean),
         kernel,
         lengthscale_prior,
         signal_prior_sigma: args.signal_prior_sigma,
