@@ -104,7 +104,13 @@ fn the_proposal_is_deterministic_and_independent_of_column_order() {
 fn reported_posterior_matches_hilbo_posterior_at_the_proposal() {
     let dir = tempfile::tempdir().unwrap();
     let text = history_csv(&history(10, 3));
-    let v = json(&suggest(dir.path(), &text, &["--json", "--seed", "5"]));
+    // `hilbo posterior` is the constant-mean GP.
+    let v = json(&suggest(
+        dir.path(),
+        &text,
+        &["--json", "--seed", "5", "--mean", "constant"],
+    ));
+    assert_eq!(v["mean_function"], "constant");
     let x = v["x"].as_array().unwrap();
     let at = write(
         dir.path(),
@@ -321,4 +327,47 @@ fn mcmc_proposal_is_inside_the_space_and_reproducible() {
     let bad = suggest(dir.path(), &text, &["--mcmc", "--samples", "0"]);
     assert!(!bad.status.success());
     assert!(stderr(&bad).contains("samples"), "{}", stderr(&bad));
+}
+
+#[test]
+fn the_mean_function_is_the_live_sessions_and_can_be_chosen() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = history_csv(&history(10, 3));
+    let default = json(&suggest(dir.path(), &text, &["--json"]));
+    let bowl = json(&suggest(dir.path(), &text, &["--json", "--mean", "bowl"]));
+    let constant = json(&suggest(
+        dir.path(),
+        &text,
+        &["--json", "--mean", "constant"],
+    ));
+    assert_eq!(default["mean_function"], "bowl");
+    assert_eq!(default, bowl);
+    assert_eq!(constant["mean_function"], "constant");
+    // The history is a bowl, so the fitted curvature is not 0 and the
+    // models propose differently.
+    assert_ne!(default["x"], constant["x"]);
+    let text_out = suggest(dir.path(), &text, &[]);
+    assert!(
+        String::from_utf8_lossy(&text_out.stdout).contains("mean function: bowl"),
+        "{}",
+        String::from_utf8_lossy(&text_out.stdout)
+    );
+    // The fully Bayesian proposal has a constant mean.
+    let mcmc = json(&suggest(
+        dir.path(),
+        &text,
+        &["--json", "--mcmc", "--samples", "4"],
+    ));
+    assert_eq!(mcmc["mean_function"], "constant");
+    let refused = suggest(dir.path(), &text, &["--mcmc", "--mean", "bowl"]);
+    assert!(!refused.status.success());
+    let err = stderr(&refused);
+    assert!(
+        err.contains("--mean bowl") && err.contains("--mcmc"),
+        "{err}"
+    );
+    let unknown = suggest(dir.path(), &text, &["--mean", "Bowl"]);
+    assert!(!unknown.status.success());
+    let err = stderr(&unknown);
+    assert!(err.contains("constant") && err.contains("bowl"), "{err}");
 }

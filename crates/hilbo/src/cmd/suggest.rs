@@ -6,9 +6,13 @@
 //! ([`hilbo_core::optimizer::Optimizer`] with its default settings: Matérn
 //! 5/2 kernel, MAP hyperparameters fitted on unit-cube inputs and
 //! standardised outputs, incumbent = lowest posterior mean over the observed
-//! points, log-EI maximised over the space). Each history row enters the GP
-//! with its own fixed noise variance (thesis eq 1.11). The same history,
-//! space and `--seed` always give the same proposal.
+//! points, log-EI maximised over the space), with the mean function of a
+//! live session: the bowl ([`hilbo_core::basis`], `docs/study.md`) for MAP
+//! proposals, the constant for `--mcmc` (whose model has a constant mean);
+//! `--mean constant` gives the thesis's constant-mean model, which is also
+//! the model of `hilbo posterior`. Each history row enters the GP with its
+//! own fixed noise variance (thesis eq 1.11). The same history, space and
+//! `--seed` always give the same proposal.
 //!
 //! The reported `acquisition` is the value of the acquisition function
 //! actually maximised, log-EI (natural logarithm of the expected improvement,
@@ -27,6 +31,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use hilbo_core::basis::MeanFunction;
 use hilbo_core::optimizer::{Optimizer, OptimizerParams, Proposal, ProposalSource};
 use hilbo_core::space::Space;
 use serde::Serialize;
@@ -70,6 +75,21 @@ pub struct Args {
     /// evaluations form a prior for the model (MAP proposals only).
     #[arg(long, num_args = 1.., value_name = "JOURNAL", conflicts_with = "mcmc")]
     pub prior_from: Vec<PathBuf>,
+    /// GP mean function: bowl (a constant and a fitted curvature rising
+    /// from the centre of the box to its faces; the default of MAP
+    /// proposals, as in a live session) or constant (the thesis's model;
+    /// the default, and the only one, with --mcmc).
+    #[arg(long, value_enum)]
+    pub mean: Option<MeanArg>,
+}
+
+/// `--mean`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MeanArg {
+    /// A constant (the thesis's model).
+    Constant,
+    /// A constant and the bowl ([`hilbo_core::basis`]).
+    Bowl,
 }
 
 /// The largest `--samples`: the experiment config's cap on `mcmc_samples`.
@@ -105,11 +125,20 @@ pub struct ProposeOptions {
     pub seed: u64,
     /// A prior from earlier subjects (MAP proposals only).
     pub prior: Option<hilbo_core::transfer::PopulationPrior>,
+    /// The GP's mean function (the constant only with MCMC).
+    pub mean: MeanFunction,
 }
 
 impl ProposeOptions {
-    fn from_args(args: &Args) -> Self {
-        Self {
+    fn from_args(args: &Args) -> anyhow::Result<Self> {
+        let mean = match (args.mean, args.mcmc) {
+            (Some(MeanArg::Bowl), true) => anyhow::bail!(
+                "--mean bowl needs MAP proposals: the fully Bayesian proposal (--mcmc) has a constant mean"
+            ),
+            (Some(MeanArg::Constant), _) | (None, true) => MeanFunction::Constant,
+            (Some(MeanArg::Bowl), false) | (None, false) => MeanFunction::Bowl,
+        };
+        Ok(Self {
             method: if args.mcmc {
                 Method::FullyBayesian {
                     samples: args.samples,
@@ -119,7 +148,8 @@ impl ProposeOptions {
             },
             seed: args.seed,
             prior: None,
-        }
+            mean,
+        })
     }
 }
 
@@ -140,7 +170,10 @@ pub fn propose(
             if options.prior.is_some() {
                 anyhow::bail!("a prior from earlier subjects works with MAP proposals only");
             }
-            let mut opt = told_optimizer(history, space, options.seed, None)?;
+            if options.mean != MeanFunction::Constant {
+                anyhow::bail!("the fully Bayesian proposal has a constant mean");
+            }
+            let mut opt = told_optimizer(history, space, options, None)?;
             // The MAP fit is the chain's warm start.
             opt.model()?;
             let config = hilbo_core::mcmc::McmcParams {
@@ -157,15 +190,17 @@ pub fn propose(
     }
 }
 
-/// An optimiser with the default settings (and `seed`) told `history`.
+/// An optimiser with the default settings (and the options' seed and mean
+/// function) told `history`.
 fn told_optimizer(
     history: &History,
     space: &Space,
-    seed: u64,
+    options: &ProposeOptions,
     prior: Option<hilbo_core::transfer::PopulationPrior>,
 ) -> anyhow::Result<Optimizer> {
     let config = OptimizerParams {
-        seed,
+        seed: options.seed,
+        mean: options.mean,
         ..OptimizerParams::default()
     }
     .check()?;
@@ -183,7 +218,7 @@ fn propose_map(
     space: &Space,
     options: &ProposeOptions,
 ) -> anyhow::Result<Proposal> {
-    let mut opt = told_optimizer(history, space, options.seed, options.prior.clone())?;
+    let mut opt = told_optimizer(history, space, options, options.prior.clone())?;
     Ok(opt.ask()?)
 }
 
@@ -198,13 +233,14 @@ struct JsonProposal<'a> {
     incumbent_mean: f64,
     observations: usize,
     method: &'static str,
+    mean_function: MeanFunction,
 }
 
 /// Run `hilbo suggest`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let space = read_space(&args.space)?;
     let history = read_history(&args.history, Some(&space))?;
-    let mut options = ProposeOptions::from_args(&args);
+    let mut options = ProposeOptions::from_args(&args)?;
     if !args.prior_from.is_empty() {
         let mut subjects = Vec::new();
         for path in &args.prior_from {
@@ -236,6 +272,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 ProposalSource::Map => "map",
                 _ => "fully_bayesian",
             },
+            mean_function: options.mean,
         });
     }
     println!("next setting ({} evaluations so far):", p.observations);
@@ -254,6 +291,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!(
         "log expected improvement {} over the incumbent mean {}",
         p.acquisition, p.incumbent_mean
+    );
+    println!(
+        "mean function: {}",
+        match options.mean {
+            MeanFunction::Constant => "constant",
+            MeanFunction::Bowl => "bowl",
+        }
     );
     Ok(())
 }
