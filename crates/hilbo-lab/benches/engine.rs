@@ -63,7 +63,7 @@ fn drive_until(
 /// stop possible before breath 45) and its next breath.
 fn engine_mid_evaluation() -> (Engine, Event) {
     let config = ExperimentConfig {
-        exploration: ExplorationSpec::Count(4),
+        exploration: Some(ExplorationSpec::Count(4)),
         max_breaths: 45,
         min_breaths: 45,
         max_seconds: 1800.0,
@@ -85,7 +85,7 @@ fn engine_mid_evaluation() -> (Engine, Event) {
 /// The 59-point session of the n = 60 cases.
 fn config_n60() -> hilbo_lab::config::CheckedExperiment {
     ExperimentConfig {
-        exploration: ExplorationSpec::Count(59),
+        exploration: Some(ExplorationSpec::Count(59)),
         max_breaths: 4,
         min_breaths: 4,
         stopping: StoppingSpec {

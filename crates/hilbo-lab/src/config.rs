@@ -8,7 +8,8 @@
 //!
 //! An [`ExperimentConfig`] is plain serde data with a default for every field
 //! (the thesis's subject trials, Chapter 4: the six force-profile parameters
-//! of Table 4.1, 8 exploration points, a 5-minute break, 40 minutes of
+//! of Table 4.1, 12 exploration points (two per parameter,
+//! [`default_exploration`]), a 5-minute break, 40 minutes of
 //! optimisation, the Gittins rule with `T = 0.35`,
 //! [`hilbo_core::stopping::SESSION_SUCCESS_THRESHOLD`]). [`ExperimentConfig::check`]
 //! validates it once into a [`CheckedExperiment`] (the `ParamGuard` pattern):
@@ -73,6 +74,17 @@ pub use optimiser::{
 
 /// The largest `mcmc_samples` (hyperparameter samples of the MCMC chain).
 pub const MAX_MCMC_SAMPLES: usize = 256;
+
+/// The exploration count of a config that names none: two Sobol points
+/// per search parameter, at least 5 (the rule of Ax's generation strategy,
+/// `calculate_num_initialization_trials`), 12 for the six parameters of
+/// Table 4.1. The thesis explored 8; on the virtual population 12 reach
+/// 4-6 points more of the achievable reduction than 8 in the same walking
+/// time, on people no setting was tuned on (`docs/study.md`, "How many
+/// exploration points").
+pub fn default_exploration(parameters: usize) -> usize {
+    (2 * parameters).max(5)
+}
 
 /// The duration (s) of a validation condition when `[validation]` gives
 /// none.
@@ -393,8 +405,10 @@ pub struct ExperimentConfig {
     pub parameter: Option<Vec<Parameter>>,
     /// Maximum peak force (N) the device may receive (default 300).
     pub max_peak_force_n: f64,
-    /// Exploration points: a count (default 8) or a list.
-    pub exploration: ExplorationSpec,
+    /// Exploration points: a count or a list (default: a count of two per
+    /// search parameter, at least 5, [`default_exploration`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub exploration: Option<ExplorationSpec>,
     /// Maximum breaths per evaluation `N`, in 2..=200 (default 45).
     pub max_breaths: usize,
     /// Maximum seconds per evaluation, in [20, 1800] (default 150).
@@ -470,7 +484,7 @@ impl Default for ExperimentConfig {
             seed: 1,
             parameter: None,
             max_peak_force_n: DEFAULT_MAX_PEAK_FORCE_N,
-            exploration: ExplorationSpec::Count(8),
+            exploration: None,
             max_breaths: 45,
             max_seconds: 150.0,
             exploration_breaths: None,
@@ -541,6 +555,27 @@ pub enum Condition {
 }
 
 impl ExperimentConfig {
+    /// The exploration as configured, or the default count
+    /// ([`default_exploration`] of the configured parameters, the six of
+    /// Table 4.1 without a `[[parameter]]` list).
+    pub fn exploration_spec(&self) -> ExplorationSpec {
+        match &self.exploration {
+            Some(spec) => spec.clone(),
+            None => ExplorationSpec::Count(default_exploration(
+                self.parameter.as_ref().map_or(6, Vec::len),
+            )),
+        }
+    }
+
+    /// This config with the defaults that a later release might change
+    /// written out (the exploration count), as a new session's journal
+    /// keeps it, so that a resume and a replay explore as the session did.
+    #[must_use]
+    pub fn with_resolved_defaults(mut self) -> Self {
+        self.exploration = Some(self.exploration_spec());
+        self
+    }
+
     /// Parse TOML.
     ///
     /// # Errors
@@ -599,7 +634,7 @@ impl ExperimentConfig {
                 .map_err(|e| refused(e.to_string()))?;
             Ok(())
         };
-        let exploration = match &self.exploration {
+        let exploration = match &self.exploration_spec() {
             ExplorationSpec::Count(n) => {
                 if !(1..=64).contains(n) {
                     return Err(bad("exploration", n, "a count in 1..=64 or a list"));
@@ -891,7 +926,7 @@ fn guide_exploration(
     if k == 0 {
         return Ok(());
     }
-    let ExplorationSpec::Count(n) = config.exploration else {
+    let ExplorationSpec::Count(n) = config.exploration_spec() else {
         return Err(bad(
             "prior.guided",
             k,

@@ -602,7 +602,7 @@ mod tests {
 
     fn journal_with_pauses(dir: &std::path::Path) -> Journal {
         let config = ExperimentConfig {
-            exploration: crate::config::ExplorationSpec::Count(3),
+            exploration: Some(crate::config::ExplorationSpec::Count(3)),
             max_breaths: 12,
             min_breaths: 3,
             max_seconds: 60.0,

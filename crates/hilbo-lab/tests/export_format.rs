@@ -12,7 +12,7 @@ fn evaluations_are_written_flat_and_read_back_unchanged() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("x.sqlite");
     let config = ExperimentConfig {
-        exploration: ExplorationSpec::Count(3),
+        exploration: Some(ExplorationSpec::Count(3)),
         max_breaths: 12,
         min_breaths: 3,
         max_seconds: 60.0,

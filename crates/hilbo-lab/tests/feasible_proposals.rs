@@ -57,7 +57,7 @@ fn config(bounds: [(f64, f64); 6], max: f64, seed: u64, exploration: usize) -> E
                 .collect(),
         ),
         max_peak_force_n: max,
-        exploration: ExplorationSpec::Count(exploration),
+        exploration: Some(ExplorationSpec::Count(exploration)),
         max_breaths: 4,
         min_breaths: 2,
         max_seconds: 20.0,

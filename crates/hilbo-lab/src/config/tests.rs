@@ -62,7 +62,8 @@ fn the_model_section_reaches_the_optimiser_and_is_checked() {
 #[test]
 fn default_is_valid_and_thesis_like() {
     let c = ExperimentConfig::default().check().unwrap();
-    assert_eq!(c.exploration().len(), 8);
+    // Two exploration points per parameter (`default_exploration`).
+    assert_eq!(c.exploration().len(), 12);
     assert_eq!(c.space().dim(), 6);
     assert_eq!(c.rule().max_measurements(), 45);
     for x in c.exploration() {
@@ -87,7 +88,9 @@ fn errors_name_the_field_and_range() {
     };
     assert!(c.check().unwrap_err().to_string().contains("budget_min"));
     let c = ExperimentConfig {
-        exploration: ExplorationSpec::List(vec![vec![500.0, 5.0, 20.0, 50.0, 0.5, 0.5]]),
+        exploration: Some(ExplorationSpec::List(vec![vec![
+            500.0, 5.0, 20.0, 50.0, 0.5, 0.5,
+        ]])),
         ..ExperimentConfig::default()
     };
     let msg = c.check().unwrap_err().to_string();
@@ -119,14 +122,14 @@ fn the_search_space_is_capped_and_the_design_feasible() {
     .unwrap();
     assert_eq!(c.space().parameters()[0].upper(), 300.0);
     assert_eq!(c.search_space().parameters()[0].upper(), 150.0);
-    assert_eq!(c.exploration().len(), 8);
+    assert_eq!(c.exploration().len(), 12);
     for x in c.exploration() {
         assert!(x[0] <= 150.0 && c.guard().accepts(x), "{x:?}");
     }
     // The default space is feasible everywhere: the design is the plain
     // Sobol design of the box, as before the force cap was a bound.
     let d = ExperimentConfig::default().check().unwrap();
-    let plain: Vec<Vec<f64>> = sobol(8, 6, 1)
+    let plain: Vec<Vec<f64>> = sobol(12, 6, 1)
         .iter()
         .map(|u| d.space().from_unit(u).unwrap())
         .collect();
@@ -134,7 +137,7 @@ fn the_search_space_is_capped_and_the_design_feasible() {
     // Overlapping timing bounds: every design point is ordered.
     let o = ExperimentConfig {
         parameter: Some(overlapping()),
-        exploration: ExplorationSpec::Count(17),
+        exploration: Some(ExplorationSpec::Count(17)),
         ..ExperimentConfig::default()
     }
     .check()
@@ -233,7 +236,9 @@ fn no_debug_output_and_the_window_only_with_adaptive() {
     assert!(msg.starts_with("stopping.threshold = 1.5"), "{msg}");
     assert!(!msg.contains("StoppingSpec") && !msg.contains('{'), "{msg}");
     let c = ExperimentConfig {
-        exploration: ExplorationSpec::List(vec![vec![200.0, 5.0, 25.0, 45.0, 0.5, 0.5]]),
+        exploration: Some(ExplorationSpec::List(vec![vec![
+            200.0, 5.0, 25.0, 45.0, 0.5, 0.5,
+        ]])),
         max_peak_force_n: 150.0,
         ..ExperimentConfig::default()
     };
@@ -249,7 +254,7 @@ fn a_setting_the_guard_refuses_is_an_alarm_and_not_a_measurement() {
     use crate::engine::{Action, AlarmKind, Engine, Event};
     let x = vec![200.0, 5.0, 25.0, 45.0, 0.5, 0.5];
     let c = ExperimentConfig {
-        exploration: ExplorationSpec::List(vec![x.clone()]),
+        exploration: Some(ExplorationSpec::List(vec![x.clone()])),
         max_breaths: 3,
         min_breaths: 2,
         ..ExperimentConfig::default()
@@ -371,4 +376,37 @@ fn unknown_fields_are_refused() {
     )
     .unwrap();
     assert_eq!(c.check().unwrap().exploration().len(), 4);
+}
+
+#[test]
+fn the_default_exploration_is_two_points_per_parameter_and_is_written_out() {
+    assert_eq!(default_exploration(6), 12);
+    assert_eq!(default_exploration(2), 5);
+    assert_eq!(default_exploration(1), 5);
+    assert_eq!(default_exploration(10), 20);
+    // The count follows the configured parameters.
+    let two = ExperimentConfig::from_toml(
+        "[[parameter]]\nname = \"peak_timing\"\nlower = 15.0\nupper = 35.0\n\n\
+         [[parameter]]\nname = \"offset_timing\"\nlower = 38.0\nupper = 60.0\n",
+    )
+    .unwrap();
+    assert_eq!(two.exploration_spec(), ExplorationSpec::Count(5));
+    // A named count or list is kept, and written out as it was.
+    let eight = ExperimentConfig::from_toml("exploration = 8\n").unwrap();
+    assert_eq!(eight.exploration, Some(ExplorationSpec::Count(8)));
+    assert_eq!(eight.clone().check().unwrap().exploration().len(), 8);
+    assert_eq!(eight.clone().with_resolved_defaults(), eight);
+    // The default is written out for a journal, so that a later release's
+    // default does not change how a session is resumed or replayed.
+    let resolved = ExperimentConfig::default().with_resolved_defaults();
+    assert_eq!(resolved.exploration, Some(ExplorationSpec::Count(12)));
+    let json = serde_json::to_value(&resolved).unwrap();
+    assert_eq!(json["exploration"], 12);
+    // A journal's config of before this default (an explicit 8) reads back
+    // as 8.
+    let mut old = serde_json::to_value(ExperimentConfig::default()).unwrap();
+    assert!(old.get("exploration").is_none());
+    old["exploration"] = serde_json::json!(8);
+    let back: ExperimentConfig = serde_json::from_value(old).unwrap();
+    assert_eq!(back.check().unwrap().exploration().len(), 8);
 }

@@ -8,7 +8,7 @@ use hilbo_sim::breaths::{VirtualBreaths, VirtualConfig};
 
 fn small() -> ExperimentConfig {
     ExperimentConfig {
-        exploration: ExplorationSpec::Count(3),
+        exploration: Some(ExplorationSpec::Count(3)),
         max_breaths: 12,
         min_breaths: 3,
         max_seconds: 60.0,

@@ -12,7 +12,7 @@ use hilbo_sim::breaths::{VirtualBreaths, VirtualConfig};
 
 pub(super) fn small() -> ExperimentConfig {
     ExperimentConfig {
-        exploration: ExplorationSpec::Count(3),
+        exploration: Some(ExplorationSpec::Count(3)),
         max_breaths: 12,
         min_breaths: 3,
         max_seconds: 60.0,
@@ -565,7 +565,7 @@ mod props {
         #[test]
         fn set_device_is_always_in_bounds(script in proptest::collection::vec(arb_event(), 1..150)) {
             let config = ExperimentConfig {
-                exploration: ExplorationSpec::Count(2),
+                exploration: Some(ExplorationSpec::Count(2)),
                 max_breaths: 6,
                 min_breaths: 2,
                 budget_min: 2.0,
@@ -808,7 +808,7 @@ fn an_implausible_breath_moves_no_clock() {
 #[test]
 fn five_agreeing_breaths_re_anchor_the_clock_and_one_never_does() {
     let config = ExperimentConfig {
-        exploration: ExplorationSpec::Count(3),
+        exploration: Some(ExplorationSpec::Count(3)),
         max_breaths: 40,
         max_seconds: 600.0,
         ..small()

@@ -10,7 +10,7 @@ use crate::config::{ExperimentConfig, ExplorationSpec, QualitySpec};
 
 fn small(remeasure: usize) -> ExperimentConfig {
     ExperimentConfig {
-        exploration: ExplorationSpec::Count(3),
+        exploration: Some(ExplorationSpec::Count(3)),
         max_breaths: 12,
         min_breaths: 3,
         max_seconds: 60.0,

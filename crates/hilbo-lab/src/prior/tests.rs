@@ -9,7 +9,7 @@ use crate::runner::{NoHooks, RunOptions, run_virtual};
 fn short(seed: u64) -> ExperimentConfig {
     ExperimentConfig {
         seed,
-        exploration: ExplorationSpec::Count(4),
+        exploration: Some(ExplorationSpec::Count(4)),
         budget_min: 4.0,
         break_min: 0.0,
         ..ExperimentConfig::default()
@@ -198,7 +198,7 @@ fn guided_exploration_points_come_from_the_prior() {
     let fitted = bowl_prior(space.dim());
     let with = |guided: usize, exploration: ExplorationSpec| {
         let mut c = short(5);
-        c.exploration = exploration;
+        c.exploration = Some(exploration);
         c.prior = Some(PriorSpec {
             guided,
             fitted: Some(fitted.clone()),

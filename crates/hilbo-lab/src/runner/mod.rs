@@ -257,6 +257,7 @@ fn open_journal(
             (config, Some(j), events)
         }
         (Some(path), false) => {
+            let config = config.with_resolved_defaults();
             let j = Journal::create(path, &config, &options.meta)?;
             (config, Some(j), Vec::new())
         }

@@ -24,7 +24,7 @@ const COMPUTE_S: f64 = 30.0;
 
 fn config() -> ExperimentConfig {
     ExperimentConfig {
-        exploration: ExplorationSpec::Count(3),
+        exploration: Some(ExplorationSpec::Count(3)),
         max_breaths: 12,
         min_breaths: 3,
         max_seconds: 60.0,
