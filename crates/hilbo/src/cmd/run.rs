@@ -351,6 +351,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 p.settings.weight_mean,
                 p.settings.weight_sd
             );
+            eprintln!(
+                "hilbo run: note: on the virtual population of docs/study.md a prior from earlier \
+                 subjects has lowered the share of the achievable reduction reached by the \
+                 default session (docs/priors.md)"
+            );
         }
     }
     let mut console = build_hooks(&args);
