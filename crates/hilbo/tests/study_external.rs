@@ -74,8 +74,9 @@ fn the_external_proposer_chooses_every_setting_and_the_recommendation() {
     // differ between them (their own exploration designs and breaths).
     assert_eq!(external[0]["recommended"], external[1]["recommended"]);
     assert_ne!(internal[0]["recommended"], internal[1]["recommended"]);
-    // Per session (one proposer each): two proposals after the 8
-    // exploration evaluations, then the recommendation after all 10.
+    // Per session (one proposer each): two proposals after the 12
+    // exploration evaluations (the default's two per parameter), then the
+    // recommendation after all 14.
     let mut requests: Vec<String> = std::fs::read_to_string(&log)
         .unwrap()
         .lines()
@@ -84,7 +85,9 @@ fn the_external_proposer_chooses_every_setting_and_the_recommendation() {
     requests.sort();
     assert_eq!(
         requests,
-        ["best 10", "best 10", "next 8", "next 8", "next 9", "next 9"]
+        [
+            "best 14", "best 14", "next 12", "next 12", "next 13", "next 13"
+        ]
     );
 }
 

@@ -410,3 +410,18 @@ fn the_default_exploration_is_two_points_per_parameter_and_is_written_out() {
     let back: ExperimentConfig = serde_json::from_value(old).unwrap();
     assert_eq!(back.check().unwrap().exploration().len(), 8);
 }
+
+#[test]
+fn the_documented_example_is_the_defaults() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/experiment.toml");
+    let example = ExperimentConfig::from_file(&path).unwrap();
+    let mut defaults = ExperimentConfig::default().with_resolved_defaults();
+    // The example names the values that a config without them gets from
+    // the rule or the engine protocol: the Gittins threshold, the
+    // recommendation rule and the mean function.
+    defaults.stopping.threshold = Some(SESSION_SUCCESS_THRESHOLD);
+    defaults.recommendation.rule = Some(RecommendationRule::WellMeasured);
+    defaults.model.mean = Some(hilbo_core::basis::MeanFunction::Bowl);
+    assert_eq!(example, defaults);
+}
