@@ -428,6 +428,13 @@ pub struct ExperimentConfig {
     pub estimator: EstimatorSpec,
     /// Optimisation time budget (min), in (0, 600] (default 40).
     pub budget_min: f64,
+    /// The most walking time of the session (min), in (0, 600] (default:
+    /// none): exploration and optimisation together (the break not
+    /// counted). The optimisation ends when it is reached, even before
+    /// `budget_min`; exploration is always measured in full, so a limit
+    /// shorter than the exploration leaves no optimisation.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub walking_limit_min: Option<f64>,
     /// The break after exploration (min), in [0, 60] (default 5).
     pub break_min: f64,
     /// Seconds without a breath before the cart counts as silent, in
@@ -492,6 +499,7 @@ impl Default for ExperimentConfig {
             stopping: StoppingSpec::default(),
             estimator: EstimatorSpec::default(),
             budget_min: 40.0,
+            walking_limit_min: None,
             break_min: 5.0,
             silence_s: 20.0,
             max_breath_gap_s: 60.0,
@@ -744,6 +752,11 @@ impl ExperimentConfig {
             return Err(bad("budget_min", self.budget_min, "in (0, 600]"));
         }
         in_range("break_min", self.break_min, 0.0, 60.0)?;
+        if let Some(w) = self.walking_limit_min {
+            if !(w.is_finite() && w > 0.0 && w <= 600.0) {
+                return Err(bad("walking_limit_min", w, "in (0, 600]"));
+            }
+        }
         in_range("silence_s", self.silence_s, 5.0, 600.0)?;
         in_range("max_breath_gap_s", self.max_breath_gap_s, 5.0, 3600.0)?;
         self.quality.check()?;
@@ -1065,6 +1078,11 @@ impl CheckedExperiment {
     /// The optimisation time budget (s of session time).
     pub fn budget_s(&self) -> f64 {
         self.raw.budget_min * 60.0
+    }
+    /// The walking limit (s of session time, the break not counted), if
+    /// any.
+    pub fn walking_limit_s(&self) -> Option<f64> {
+        self.raw.walking_limit_min.map(|w| w * 60.0)
     }
     /// The break after exploration (s).
     pub fn break_s(&self) -> f64 {

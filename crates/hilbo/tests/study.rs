@@ -380,3 +380,42 @@ fn the_confirmation_population_is_other_people() {
     assert!(!out.status.success());
     assert!(stderr(&out).contains("confirmation"), "{}", stderr(&out));
 }
+
+/// With `--walking` a budget is walking time: the exploration's share of
+/// it is not optimised, so every session optimises less than at the same
+/// optimisation budget, and the earlier studies' 2-minute exploration
+/// windows leave nothing of a 2-minute walk.
+#[test]
+fn walking_budgets_include_the_exploration() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = write(dir.path(), "a.toml", &small_experiment(1, 1.0, ""));
+    let args = [
+        "--subjects",
+        "tuning",
+        "--config",
+        s(&a),
+        "--variant",
+        "earlier-studies",
+    ];
+    let optimised = study(&args);
+    let mut with = args.to_vec();
+    with.push("--walking");
+    let walked = study(&with);
+    assert_eq!(optimised["walking"], false);
+    assert_eq!(walked["walking"], true);
+    let evals = |r: &serde_json::Value, config: &str| -> Vec<u64> {
+        r["sessions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|x| x["config"] == config)
+            .map(|x| x["optimisation_evaluations"].as_u64().unwrap())
+            .collect()
+    };
+    let (o, w) = (evals(&optimised, "a"), evals(&walked, "a"));
+    assert_eq!(o.len(), w.len());
+    assert!(o.iter().zip(&w).all(|(o, w)| w <= o), "{o:?} {w:?}");
+    assert!(w.iter().sum::<u64>() < o.iter().sum::<u64>(), "{o:?} {w:?}");
+    assert!(evals(&walked, "earlier-studies").iter().all(|&n| n == 0));
+    assert!(evals(&optimised, "earlier-studies").iter().any(|&n| n > 0));
+}

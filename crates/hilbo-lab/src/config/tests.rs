@@ -425,3 +425,28 @@ fn the_documented_example_is_the_defaults() {
     defaults.model.mean = Some(hilbo_core::basis::MeanFunction::Bowl);
     assert_eq!(example, defaults);
 }
+
+#[test]
+fn the_walking_limit_is_checked_and_optional() {
+    for bad in [0.0, -1.0, 600.5, f64::NAN, f64::INFINITY] {
+        let c = ExperimentConfig {
+            walking_limit_min: Some(bad),
+            ..ExperimentConfig::default()
+        };
+        let msg = c.check().unwrap_err().to_string();
+        assert!(msg.contains("walking_limit_min"), "{bad}: {msg}");
+    }
+    let c = ExperimentConfig::from_toml("walking_limit_min = 40\n").unwrap();
+    assert_eq!(c.check().unwrap().walking_limit_s(), Some(2400.0));
+    // Absent by default and not written out, so earlier journals' configs
+    // read back unchanged.
+    assert_eq!(
+        ExperimentConfig::default()
+            .check()
+            .unwrap()
+            .walking_limit_s(),
+        None
+    );
+    let json = serde_json::to_value(ExperimentConfig::default()).unwrap();
+    assert!(json.get("walking_limit_min").is_none());
+}

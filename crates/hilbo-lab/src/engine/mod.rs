@@ -268,6 +268,8 @@ pub struct Engine {
     opt_start_s: Option<f64>,
     opt_end_s: Option<f64>,
     break_end_s: f64,
+    /// Session time at the end of exploration.
+    explore_end_s: Option<f64>,
     current: Option<CurrentEvaluation>,
     next_index: usize,
     exploration_next: usize,
@@ -380,6 +382,7 @@ impl Engine {
             opt_start_s: None,
             opt_end_s: None,
             break_end_s: 0.0,
+            explore_end_s: None,
             current: None,
             next_index: 0,
             exploration_next: 0,
@@ -471,8 +474,14 @@ impl Engine {
         }
     }
 
+    /// The optimisation budget: the config's, shortened by a walking limit
+    /// to what exploration left of it.
     fn budget_s(&self) -> f64 {
-        self.config.budget_s()
+        let budget = self.config.budget_s();
+        match (self.config.walking_limit_s(), self.explore_end_s) {
+            (Some(limit), Some(explored)) => budget.min((limit - explored).max(0.0)),
+            _ => budget,
+        }
     }
 
     /// Rebuild the (still empty) optimiser with the mean function of the

@@ -931,3 +931,66 @@ fn the_mean_function_follows_the_session_s_protocol() {
     let constant = ExperimentConfig::from_toml("[model]\nmean = \"constant\"\n").unwrap();
     assert_eq!(mean_after_start(constant, PROTOCOL), MeanFunction::Constant);
 }
+
+/// The session time at which exploration ended, from the phase changes.
+fn exploration_end_s(actions: &[Action]) -> f64 {
+    actions
+        .iter()
+        .find_map(|a| match a {
+            Action::PhaseChanged {
+                to: Phase::Break,
+                time_s,
+                ..
+            } => Some(*time_s),
+            _ => None,
+        })
+        .unwrap()
+}
+
+#[test]
+fn a_walking_limit_ends_the_optimisation_early_and_never_cuts_exploration() {
+    // Without a limit: the 3-minute budget.
+    let (free, _, _) = drive(small(), false);
+    let budget = free.summary().unwrap().optimisation_time_s;
+    assert!((budget - 180.0).abs() < 5.0, "{budget}");
+    // A limit of 2.5 minutes of walking leaves 2.5 min - exploration.
+    let limited = ExperimentConfig {
+        walking_limit_min: Some(2.5),
+        ..small()
+    };
+    let (engine, _, actions) = drive(limited, false);
+    let explored = exploration_end_s(&actions);
+    assert!(explored > 60.0 && explored < 150.0, "{explored}");
+    let s = engine.summary().unwrap();
+    let expected = 150.0 - explored;
+    assert!(
+        (s.optimisation_time_s - expected).abs() < 5.0,
+        "optimised {} s, expected {expected}",
+        s.optimisation_time_s
+    );
+    assert!(s.optimisation_evaluations >= 1);
+    // A limit shorter than the exploration: every exploration point is
+    // measured in full, then no optimisation evaluation is told.
+    let short = ExperimentConfig {
+        walking_limit_min: Some(0.5),
+        ..small()
+    };
+    let (engine, _, actions) = drive(short, false);
+    assert_eq!(engine.phase(), Phase::Done);
+    let finished = finished_evaluations(&actions);
+    assert_eq!(
+        finished
+            .iter()
+            .filter(|e| e.phase == Phase::Exploration && e.told)
+            .count(),
+        3
+    );
+    assert!(
+        finished
+            .iter()
+            .filter(|e| e.phase == Phase::Optimisation)
+            .all(|e| !e.told && e.reason == StopReason::Budget),
+        "{finished:?}"
+    );
+    assert!(engine.summary().unwrap().best_setting.is_some());
+}

@@ -133,6 +133,13 @@ pub struct Args {
     /// Optimisation budgets in minutes, each a separate session.
     #[arg(long, default_value = "8,16,40", value_delimiter = ',')]
     budgets: Vec<f64>,
+    /// The budgets are minutes of walking, exploration and optimisation
+    /// together (the break not counted): each session's optimisation ends
+    /// when its exploration and optimisation have taken the budget
+    /// (`walking_limit_min`), so configurations with more or less
+    /// exploration compare at equal walking time.
+    #[arg(long)]
+    walking: bool,
     /// Worker threads.
     #[arg(long, default_value_t = 2)]
     threads: usize,
@@ -549,12 +556,16 @@ fn run_earlier_studies(
         measure(x, &mut t, &mut stream, &mut proposals)?;
     }
     // The break: zero assistance.
+    let explored = t;
     stream.set_setting(t, None);
     t += checked.break_s();
     while stream.peek_time() < t {
         stream.next_breath();
     }
-    let end = t + budget * 60.0;
+    let mut end = t + budget * 60.0;
+    if let Some(limit) = checked.walking_limit_s() {
+        end = end.min(t + (limit - explored).max(0.0));
+    }
     let mut evaluations = 0;
     let accept = |x: &[f64]| checked.feasible(x);
     while t + WINDOW_S <= end + 1e-9 {
@@ -681,13 +692,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         jobs.par_iter()
             .map(|(v, m, b, rep)| {
                 let m = &replicate_of(m, *rep);
+                let walking = |c: &ExperimentConfig| {
+                    let mut c = c.clone();
+                    if args.walking {
+                        c.walking_limit_min = Some(*b);
+                    }
+                    c
+                };
                 let r = match &v.protocol {
-                    Protocol::Engine(c) => {
-                        run_engine(&v.label, c, m, *b, &space, prior_of(v, m).as_ref())
-                    }
-                    Protocol::EarlierStudies(c, proposer) => {
-                        run_earlier_studies(&v.label, c, proposer.as_deref(), m, *b, &space)
-                    }
+                    Protocol::Engine(c) => run_engine(
+                        &v.label,
+                        &walking(c),
+                        m,
+                        *b,
+                        &space,
+                        prior_of(v, m).as_ref(),
+                    ),
+                    Protocol::EarlierStudies(c, proposer) => run_earlier_studies(
+                        &v.label,
+                        &walking(c),
+                        proposer.as_deref(),
+                        m,
+                        *b,
+                        &space,
+                    ),
                 }
                 .map(|mut s| {
                     s.replicate = *rep;
@@ -802,6 +830,7 @@ fn summarise(
         members: members.iter().map(|m| m.index).collect(),
         configs: variants.iter().map(|v| v.label.clone()).collect(),
         budgets: args.budgets.clone(),
+        walking: args.walking,
         replicates: args.replicates,
         noise_scale: args.noise_scale,
         cells,

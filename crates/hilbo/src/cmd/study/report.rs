@@ -45,6 +45,10 @@ pub struct StudyReport {
     pub configs: Vec<String>,
     /// Budgets (min).
     pub budgets: Vec<f64>,
+    /// Whether the budgets are minutes of walking (exploration and
+    /// optimisation) rather than of optimisation.
+    #[serde(default)]
+    pub walking: bool,
     /// Sessions per member, configuration and budget (a member's share is
     /// their mean).
     pub replicates: usize,
@@ -118,6 +122,11 @@ pub fn markdown(r: &StudyReport) -> String {
             format!(", breath noise x {}", r.noise_scale)
         }
     ));
+    if r.walking {
+        s.push_str(
+            "Budgets are minutes of walking: exploration and optimisation together, the break not counted.\n\n",
+        );
+    }
     s.push_str(&budget_header(&r.budgets));
     let cell = |c: &str, b: f64| r.cells.iter().find(|x| x.config == c && x.budget_min == b);
     for c in &r.configs {
