@@ -432,7 +432,9 @@ pub struct ExperimentConfig {
     /// none): exploration and optimisation together (the break not
     /// counted). The optimisation ends when it is reached, even before
     /// `budget_min`; exploration is always measured in full, so a limit
-    /// shorter than the exploration leaves no optimisation.
+    /// shorter than the exploration leaves no optimisation, and validation
+    /// conditions, if any, are measured after it. A CMA-ES session has no
+    /// exploration: its limit is its optimisation time.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub walking_limit_min: Option<f64>,
     /// The break after exploration (min), in [0, 60] (default 5).

@@ -271,3 +271,22 @@ fn an_invalid_candidate_is_asked_again_by_cmaes_and_a_told_one_cannot_be_taken_b
             .any(|a| matches!(a, Action::EvaluationInvalidated(_)))
     );
 }
+
+#[test]
+fn a_walking_limit_shortens_a_cmaes_session_too() {
+    // CMA-ES has no exploration: the limit is its optimisation time.
+    let config = ExperimentConfig {
+        walking_limit_min: Some(5.0),
+        ..cmaes_session(3)
+    };
+    let (engine, _, _) = drive(config, false);
+    assert_eq!(engine.phase(), Phase::Done);
+    let s = engine.summary().unwrap();
+    assert!(
+        (s.optimisation_time_s - 300.0).abs() < 5.0,
+        "{}",
+        s.optimisation_time_s
+    );
+    let (free, _, _) = drive(cmaes_session(3), false);
+    assert!(free.summary().unwrap().optimisation_time_s > 700.0);
+}

@@ -268,8 +268,11 @@ pub struct Engine {
     opt_start_s: Option<f64>,
     opt_end_s: Option<f64>,
     break_end_s: f64,
-    /// Session time at the end of exploration.
-    explore_end_s: Option<f64>,
+    /// Session time of [`Event::Start`].
+    started_s: f64,
+    /// How long exploration took (s of session time; 0 for CMA-ES, which
+    /// has none), once it has ended.
+    explored_s: Option<f64>,
     current: Option<CurrentEvaluation>,
     next_index: usize,
     exploration_next: usize,
@@ -382,7 +385,8 @@ impl Engine {
             opt_start_s: None,
             opt_end_s: None,
             break_end_s: 0.0,
-            explore_end_s: None,
+            started_s: 0.0,
+            explored_s: None,
             current: None,
             next_index: 0,
             exploration_next: 0,
@@ -478,7 +482,7 @@ impl Engine {
     /// to what exploration left of it.
     fn budget_s(&self) -> f64 {
         let budget = self.config.budget_s();
-        match (self.config.walking_limit_s(), self.explore_end_s) {
+        match (self.config.walking_limit_s(), self.explored_s) {
             (Some(limit), Some(explored)) => budget.min((limit - explored).max(0.0)),
             _ => budget,
         }
@@ -527,9 +531,11 @@ impl Engine {
                     }
                     self.map_beside = *map_beside && !self.inline_only;
                     self.time_s = *time_s;
+                    self.started_s = *time_s;
                     self.last_breath_s = *time_s;
                     if self.cmaes.is_some() {
                         // CMA-ES: the first generation is the exploration.
+                        self.explored_s = Some(0.0);
                         self.start_optimisation(&mut out);
                     } else {
                         self.set_phase(Phase::Exploration, &mut out);

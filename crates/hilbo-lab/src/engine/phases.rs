@@ -143,7 +143,7 @@ impl Engine {
             self.adapt_rule(out);
         }
         self.current = None;
-        self.explore_end_s = Some(self.time_s);
+        self.explored_s = Some(self.time_s - self.started_s);
         self.set_phase(Phase::Break, out);
         out.push(Action::SetDevice {
             command: DeviceCommand::ZeroAssistance,
