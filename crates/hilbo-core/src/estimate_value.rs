@@ -89,6 +89,45 @@ impl Estimate {
     pub fn std_dev(&self) -> f64 {
         self.variance.sqrt()
     }
+
+    /// The belief given two independent beliefs about the same quantity,
+    /// the product of the two Gaussians: precisions add, and the mean is the
+    /// precision-weighted mean,
+    ///
+    /// ```text
+    /// 1 / v = 1 / v_a + 1 / v_b,   m = v (m_a / v_a + m_b / v_b).
+    /// ```
+    ///
+    /// A belief with variance 0 is certain and wins (two certain ones: their
+    /// average).
+    ///
+    /// ```
+    /// # use hilbo_core::Estimate;
+    /// let a = Estimate::new(300.0, 100.0)?;
+    /// let b = Estimate::new(330.0, 200.0)?;
+    /// let f = a.fused(&b);
+    /// assert!((f.mean() - 310.0).abs() < 1e-9);
+    /// assert!((f.variance() - 200.0 / 3.0).abs() < 1e-9);
+    /// # Ok::<(), hilbo_core::EstimateError>(())
+    /// ```
+    pub fn fused(&self, other: &Estimate) -> Estimate {
+        match (self.variance == 0.0, other.variance == 0.0) {
+            (true, true) => Estimate {
+                mean: 0.5 * (self.mean + other.mean),
+                variance: 0.0,
+            },
+            (true, false) => *self,
+            (false, true) => *other,
+            (false, false) => {
+                let (pa, pb) = (1.0 / self.variance, 1.0 / other.variance);
+                let variance = 1.0 / (pa + pb);
+                Estimate {
+                    mean: variance * (self.mean * pa + other.mean * pb),
+                    variance,
+                }
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -101,6 +140,28 @@ mod tests {
         assert!(Estimate::new(1.0, -1e-12).is_err());
         assert!(Estimate::new(1.0, f64::INFINITY).is_err());
         assert!(Estimate::new(1.0, 0.0).is_ok());
+    }
+
+    #[test]
+    fn fusing_adds_precisions_and_is_symmetric() {
+        let a = Estimate::new(310.0, 400.0).unwrap();
+        let b = Estimate::new(290.0, 25.0).unwrap();
+        let (ab, ba) = (a.fused(&b), b.fused(&a));
+        assert!((ab.mean() - ba.mean()).abs() < 1e-12);
+        assert!((ab.variance() - ba.variance()).abs() < 1e-12);
+        assert!((1.0 / ab.variance() - (1.0 / 400.0 + 1.0 / 25.0)).abs() < 1e-12);
+        // Between the two, nearer the more certain one.
+        assert!(ab.mean() > 290.0 && ab.mean() < 300.0);
+        assert!(ab.variance() < 25.0);
+        // A vague belief hardly moves a sharp one.
+        let vague = Estimate::new(1e4, 1e12).unwrap();
+        assert!((b.fused(&vague).mean() - 290.0).abs() < 1e-4);
+        // A certain belief wins; two certain ones average.
+        let sure = Estimate::new(280.0, 0.0).unwrap();
+        assert_eq!(a.fused(&sure), sure);
+        assert_eq!(sure.fused(&a), sure);
+        let other = Estimate::new(300.0, 0.0).unwrap();
+        assert_eq!(sure.fused(&other), Estimate::new(290.0, 0.0).unwrap());
     }
 
     #[test]

@@ -207,6 +207,18 @@ pub struct StoppingSpec {
     /// Window `W` of the adaptive thresholds, `0..=N` (default 5; checked
     /// only with `adaptive = true`).
     pub adaptive_window: usize,
+    /// Let the rule decide on the evaluation's estimate fused with the
+    /// model's prediction of the setting's cost, made when the evaluation
+    /// starts ([`hilbo_core::stopping::EvaluationProtocol::breath_with_model`]):
+    /// a few breaths then stop a setting only when they outweigh what the
+    /// other evaluations say of it. Default false; not written when false,
+    /// so journals without it read back unchanged.
+    #[serde(skip_serializing_if = "is_false")]
+    pub with_model: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 impl Default for StoppingSpec {
@@ -216,6 +228,7 @@ impl Default for StoppingSpec {
             threshold: None,
             adaptive: false,
             adaptive_window: 5,
+            with_model: false,
         }
     }
 }
@@ -1052,6 +1065,11 @@ impl CheckedExperiment {
     /// Window `W` of the adaptive thresholds (Algorithm 2).
     pub fn adaptive_window(&self) -> usize {
         self.raw.stopping.adaptive_window
+    }
+    /// Whether the rule decides with the model's prediction at the setting
+    /// ([`StoppingSpec::with_model`]).
+    pub fn stop_with_model(&self) -> bool {
+        self.raw.stopping.with_model
     }
     /// The session's seed: the exploration design, the optimiser, the MCMC
     /// chain, the validation order and

@@ -233,6 +233,9 @@ struct Measured {
     setting: Vec<f64>,
     start_s: f64,
     incumbent: Option<Estimate>,
+    /// The model's prediction at the setting the session's rule decided
+    /// with (`stopping.with_model`), if any.
+    model: Option<Estimate>,
     /// Decisions, split at every restart of the estimate (after a hold).
     segments: Vec<Vec<DecisionRecord>>,
     end: Option<StopPoint>,
@@ -289,6 +292,7 @@ fn replay_session(
                         setting: setting.clone().unwrap_or_default(),
                         start_s: *time_s,
                         incumbent: engine.snapshot().incumbent.map(|i| i.estimate),
+                        model: engine.model_at_setting(),
                         segments: Vec::new(),
                         end: None,
                     });
@@ -374,6 +378,7 @@ fn what_if_rule(
         adaptive_window: what_if
             .adaptive_window
             .unwrap_or(config.stopping.adaptive_window),
+        with_model: config.stopping.with_model,
     };
     let mut engine = Engine::new(c.check()?)?;
     engine.force_inline_proposals();
@@ -409,7 +414,8 @@ fn run_rule(
                 continue;
             };
             last = Some(e);
-            let dec = protocol.breath(&e, m.incumbent.as_ref(), d.elapsed_s);
+            let dec =
+                protocol.breath_with_model(&e, m.incumbent.as_ref(), m.model.as_ref(), d.elapsed_s);
             let step = protocol.step();
             // As the engine: a rule error ends the evaluation.
             let (reason, statistic) = (dec.stop, Some(dec.statistic).filter(|s| s.is_finite()));

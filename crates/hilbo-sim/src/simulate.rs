@@ -296,6 +296,12 @@ pub struct SimulationParams {
     /// of its seed.
     #[serde(default, skip_serializing_if = "is_false")]
     pub fully_bayesian: bool,
+    /// Let the rule decide on the evaluation's estimate fused with the GP's
+    /// prediction of the setting's value made before its first measurement
+    /// ([`EvaluationProtocol::breath_with_model`]; default `false`, the
+    /// thesis's rule on the filter's estimate alone).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub stop_with_model: bool,
     /// The GP model, acquisition search and incumbent (default
     /// [`ModelOptions::thesis`]).
     #[serde(default, skip_serializing_if = "ModelOptions::is_thesis")]
@@ -349,6 +355,7 @@ impl SimulationParams {
             candidates: SIMULATION_CANDIDATES,
             restarts: SIMULATION_RESTARTS,
             fully_bayesian: false,
+            stop_with_model: false,
             model: ModelOptions::thesis(),
             cmaes: None,
         }
@@ -372,7 +379,8 @@ impl SimulationParams {
     /// `-e4` (exploration), `-n30` (`N`), `-b900` (budget), `-r5`
     /// (`refit_every`), `-w3` (window), `-ta0.25` (adaptive Gittins `T`),
     /// `-c512` (candidates), `-l4` (local searches), `-mcmc` (fully
-    /// Bayesian proposals), then [`ModelOptions::suffix`], then
+    /// Bayesian proposals), `-sm` (the rule decides with the model's
+    /// prediction), then [`ModelOptions::suffix`], then
     /// [`CmaesSimulation::suffix`] (`-cmaes`).
     pub fn variant(&self) -> String {
         let mut id = String::new();
@@ -403,6 +411,9 @@ impl SimulationParams {
         }
         if self.fully_bayesian {
             id.push_str("-mcmc");
+        }
+        if self.stop_with_model {
+            id.push_str("-sm");
         }
         id.push_str(&self.model.suffix());
         if let Some(c) = &self.cmaes {
@@ -770,6 +781,11 @@ pub fn run_trial(
             opt.ask()?.x
         };
         let fx = f.value_unchecked(&x);
+        let model = if config.params.stop_with_model {
+            Some(opt.predict(&x)?)
+        } else {
+            None
+        };
         kf.reset();
         // The decide step every loop shares; a simulation has no clock (no
         // time cap), and its budget is its own.
@@ -779,7 +795,8 @@ pub fn run_trial(
         let (estimate, end, step) = loop {
             let step = protocol.step() + 1;
             let e: Estimate = kf.update(step as f64, next_z(fx)?)?;
-            let decision = protocol.breath(&e, Some(&incumbent_estimate), 0.0);
+            let decision =
+                protocol.breath_with_model(&e, Some(&incumbent_estimate), model.as_ref(), 0.0);
             if let Some(error) = decision.error {
                 return Err(SimulationError::Decision(error));
             }

@@ -10,6 +10,8 @@
 //!
 //! ```text
 //! optimisation, incumbent x* known:  stop = rule(step, N(mu_t, s_t^2), N(mu*, s*^2))    (3.4-3.9)
+//!   with the model's prediction N(m_x, v_x) at the setting (optional):
+//!                                    stop = rule(step, N(mu_t, s_t^2) * N(m_x, v_x), N(mu*, s*^2))
 //! optimisation, no incumbent yet:    stop = step >= N                                    (nothing to beat)
 //! exploration:                       stop = step >= n_explore
 //! a timed window (validation, CMA-ES): stop = elapsed >= d                               (no rule, no cap beyond d)
@@ -240,16 +242,40 @@ impl EvaluationProtocol {
         incumbent: Option<&Estimate>,
         elapsed_s: f64,
     ) -> BreathDecision {
+        self.breath_with_model(estimate, incumbent, None, elapsed_s)
+    }
+
+    /// [`breath`](Self::breath), with the model's prediction of the
+    /// setting's cost made before its first breath (the GP posterior of the
+    /// latent cost at the setting, on the other evaluations' data). An
+    /// optimisation evaluation's rule then decides on the evaluation's
+    /// estimate fused with that prediction ([`Estimate::fused`]): the
+    /// independent evidence of the other evaluations and of this one's
+    /// breaths, so that a few breaths stop a setting only when they outweigh
+    /// what the model already knows of it. The estimate told to the
+    /// optimiser at the end is the evaluation's own, as without a model
+    /// (the model has the other evaluations already). `None`: as
+    /// [`breath`](Self::breath).
+    pub fn breath_with_model(
+        &mut self,
+        estimate: &Estimate,
+        incumbent: Option<&Estimate>,
+        model: Option<&Estimate>,
+        elapsed_s: f64,
+    ) -> BreathDecision {
         self.step += 1;
         match self.window {
-            Window::Rule { max_seconds } => decide_breath(
-                &mut self.rule,
-                self.step,
-                estimate,
-                incumbent,
-                elapsed_s,
-                max_seconds,
-            ),
+            Window::Rule { max_seconds } => {
+                let informed = model.map(|m| estimate.fused(m));
+                decide_breath(
+                    &mut self.rule,
+                    self.step,
+                    informed.as_ref().unwrap_or(estimate),
+                    incumbent,
+                    elapsed_s,
+                    max_seconds,
+                )
+            }
             Window::Breaths { n, max_seconds } => {
                 decide_fixed(self.step, n, elapsed_s, max_seconds)
             }
@@ -261,6 +287,7 @@ impl EvaluationProtocol {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::stopping::standardized_difference;
     use crate::stopping::{FixedConfig, FixedWindow, OffsetConfig, SigmaOffset};
 
     fn est(mean: f64, var: f64) -> Estimate {
@@ -335,6 +362,47 @@ mod tests {
             decide_duration(130.0, 120.0).stop,
             Some(StopReason::Duration)
         );
+    }
+
+    #[test]
+    fn with_the_model_the_rule_decides_on_the_fused_estimate() {
+        let cache = GittinsCache::new();
+        let config = OffsetConfig::new(4, 0.5).check().unwrap();
+        let mut p =
+            EvaluationProtocol::new(CheckedRuleConfig::SigmaOffset(config), &cache).unwrap();
+        // A few breaths say 40 W worse than the incumbent, with sd 20 W.
+        let (few, inc) = (est(340.0, 400.0), est(300.0, 16.0));
+        p.begin(Window::Rule { max_seconds: 100.0 });
+        assert_eq!(
+            p.breath_with_model(&few, Some(&inc), None, 1.0),
+            {
+                let mut q = p.clone();
+                q.begin(Window::Rule { max_seconds: 100.0 });
+                q.breath(&few, Some(&inc), 1.0)
+            },
+            "no model: as breath"
+        );
+        // The model knows the setting well (its neighbours were measured)
+        // and expects it at 300 +- 5 W: the fused estimate is 302.4 +- 4.9 W,
+        // z = 2.4 / 6.3 = 0.38 < 0.5, the rule goes on.
+        let sharp = est(300.0, 25.0);
+        p.begin(Window::Rule { max_seconds: 100.0 });
+        let d = p.breath_with_model(&few, Some(&inc), Some(&sharp), 1.0);
+        let fused = few.fused(&sharp);
+        assert!((d.statistic - standardized_difference(&fused, &inc)).abs() < 1e-12);
+        assert_eq!(d.stop, None);
+        // A vague prediction leaves the decision to the breaths: stop.
+        let vague = est(300.0, 1e8);
+        p.begin(Window::Rule { max_seconds: 100.0 });
+        let d = p.breath_with_model(&few, Some(&inc), Some(&vague), 1.0);
+        assert_eq!(d.stop, Some(StopReason::ThresholdCrossed));
+        // The model is not consulted outside an optimisation evaluation.
+        p.begin(Window::Breaths {
+            n: 2,
+            max_seconds: f64::INFINITY,
+        });
+        let d = p.breath_with_model(&few, Some(&inc), Some(&sharp), 1.0);
+        assert_eq!((d.statistic, d.threshold), (1.0, 2.0));
     }
 
     #[test]

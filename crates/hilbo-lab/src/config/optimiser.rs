@@ -18,8 +18,8 @@
 //! exploration), no stopping rule and no GP proposals, so a config that
 //! asks for them is refused, naming the field: `[stopping]` other than the
 //! default or `rule = "fixed"` (a `threshold`, `rule = "offset"`,
-//! `adaptive = true`), `mcmc = true` and a `[prior]`. The `[estimator]`,
-//! `[model]`, `[recommendation]`, `exploration`, `break_min`, `max_breaths`,
+//! `adaptive = true`, `with_model = true`), `mcmc = true` and a `[prior]`.
+//! The `[estimator]`, `[model]`, `[recommendation]`, `exploration`, `break_min`, `max_breaths`,
 //! `max_seconds` and `min_breaths` settings are not used by the protocol
 //! (a GP is still told every measured condition, for the dashboard and the
 //! summary's cost estimate); the recommendation is the CMA-ES mean after
@@ -154,6 +154,9 @@ pub(super) fn check(
     if s.adaptive {
         return Err(bad("stopping.adaptive", true, why));
     }
+    if s.with_model {
+        return Err(bad("stopping.with_model", true, why));
+    }
     if config.mcmc {
         return Err(bad(
             "mcmc",
@@ -269,6 +272,7 @@ mod tests {
             ("[stopping]\nrule = \"offset\"", "stopping.rule"),
             ("[stopping]\nthreshold = 0.2", "stopping.threshold = 0.2"),
             ("[stopping]\nadaptive = true", "stopping.adaptive"),
+            ("[stopping]\nwith_model = true", "stopping.with_model"),
         ];
         for (extra, want) in cases {
             let e = check_toml(&format!("{cmaes}{extra}")).unwrap_err();

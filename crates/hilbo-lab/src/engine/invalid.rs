@@ -185,6 +185,7 @@ impl Engine {
             Phase::Break => self.choose_next(out),
             Phase::Optimisation => {
                 self.incumbent = self.optimizer.incumbent().ok();
+                self.update_model_at_setting();
                 if self.current.is_none() {
                     self.choose_next(out);
                     self.start_optimisation_evaluation(out);

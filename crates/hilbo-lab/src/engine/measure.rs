@@ -101,9 +101,12 @@ impl Engine {
         };
         let index = cur.index;
         let incumbent = self.incumbent.as_ref().map(|i| i.estimate);
-        let d = self
-            .evaluation
-            .breath(&estimate, incumbent.as_ref(), elapsed);
+        let d = self.evaluation.breath_with_model(
+            &estimate,
+            incumbent.as_ref(),
+            self.model_at_setting.as_ref(),
+            elapsed,
+        );
         let step = self.evaluation.step();
         if let Some(e) = &d.error {
             self.alarm(AlarmKind::EstimatorFailed, e.clone(), out);
@@ -155,6 +158,7 @@ impl Engine {
         invalid: Option<String>,
         out: &mut Vec<Action>,
     ) {
+        self.model_at_setting = None;
         let Some(cur) = self.current.take() else {
             return;
         };

@@ -294,6 +294,9 @@ pub struct Engine {
     alarms: Vec<AlarmRecord>,
     previous: Option<Estimate>,
     incumbent: Option<Incumbent>,
+    /// The model's prediction of the current optimisation evaluation's
+    /// setting, with `stopping.with_model` (updated with the incumbent).
+    model_at_setting: Option<Estimate>,
     last_breath_s: f64,
     /// Breaths beyond `max_breath_gap_s` in a row that agree with each
     /// other.
@@ -403,6 +406,7 @@ impl Engine {
             alarms: Vec::new(),
             previous: None,
             incumbent: None,
+            model_at_setting: None,
             last_breath_s: 0.0,
             jump_run: None,
             clock_rejected: 0,
@@ -422,6 +426,12 @@ impl Engine {
             validation_of: Vec::new(),
             cmaes,
         })
+    }
+
+    /// The model's prediction of the current optimisation evaluation's
+    /// setting that its stopping rule decides with (`stopping.with_model`).
+    pub(crate) fn model_at_setting(&self) -> Option<Estimate> {
+        self.model_at_setting
     }
 
     /// The checked experiment.

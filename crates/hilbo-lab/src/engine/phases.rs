@@ -86,6 +86,26 @@ impl Engine {
             remeasure_of: None,
             gases: Vec::new(),
         });
+        self.update_model_at_setting();
+    }
+
+    /// With `stopping.with_model`, the model's prediction of the current
+    /// optimisation evaluation's setting (none for the other phases, CMA-ES
+    /// and a refused setting), from the model the incumbent comes from.
+    pub(super) fn update_model_at_setting(&mut self) {
+        self.model_at_setting = None;
+        if !self.config.stop_with_model() || self.cmaes.is_some() {
+            return;
+        }
+        if let Some(CurrentEvaluation {
+            phase: Phase::Optimisation,
+            setting: Some(x),
+            ..
+        }) = self.current.as_ref()
+        {
+            let x = x.clone();
+            self.model_at_setting = self.optimizer.predict(&x).ok();
+        }
     }
 
     /// Start the measurement of an evaluation of `phase` (or start it

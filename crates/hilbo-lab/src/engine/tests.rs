@@ -994,3 +994,60 @@ fn a_walking_limit_ends_the_optimisation_early_and_never_cuts_exploration() {
     );
     assert!(engine.summary().unwrap().best_setting.is_some());
 }
+
+#[test]
+fn with_the_model_the_rule_decides_on_the_fused_estimate_and_replays() {
+    use hilbo_core::stopping::{RuleKind, standardized_difference};
+    use std::collections::BTreeMap;
+    let mut config = small();
+    config.budget_min = 6.0;
+    config.stopping.rule = RuleKind::Offset;
+    config.stopping.with_model = true;
+    // Per optimisation evaluation: the model's prediction at its setting
+    // and the incumbent, as the engine held them during it.
+    let mut seen: BTreeMap<usize, (Option<Estimate>, Option<Estimate>)> = BTreeMap::new();
+    let (_, events, actions) = drive_commanded(config.clone(), false, false, |e| {
+        let snap = e.snapshot();
+        match snap.current.as_ref() {
+            Some(c) if c.phase == Phase::Optimisation => {
+                let pair = (e.model_at_setting(), snap.incumbent.map(|i| i.estimate));
+                assert!(
+                    pair.0.is_some(),
+                    "an optimisation evaluation has the prediction"
+                );
+                let old = seen.insert(c.index, pair);
+                assert!(
+                    old.is_none() || old == Some(pair),
+                    "constant during the evaluation"
+                );
+            }
+            _ => assert!(e.model_at_setting().is_none()),
+        }
+        None
+    });
+    let mut checked = 0;
+    for d in decisions(&actions) {
+        let Some((Some(model), Some(inc))) = seen.get(&d.evaluation) else {
+            continue;
+        };
+        let z = standardized_difference(&d.estimate.fused(model), inc);
+        assert!((d.statistic - z).abs() < 1e-9, "{} vs {z}", d.statistic);
+        checked += 1;
+    }
+    assert!(checked > 20, "{checked} decisions checked");
+    // The same rule without the model decides otherwise on some breath.
+    let mut plain = config.clone();
+    plain.stopping.with_model = false;
+    let (_, _, without) = drive(plain, false);
+    assert_ne!(decided(&actions), decided(&without));
+    // A replay of the events decides exactly as the session did.
+    let mut fresh = Engine::new(config.check().unwrap()).unwrap();
+    let mut again = Vec::new();
+    for ev in &events {
+        again.extend(fresh.handle(ev));
+    }
+    assert_eq!(
+        serde_json::to_string(&actions).unwrap(),
+        serde_json::to_string(&again).unwrap()
+    );
+}

@@ -44,6 +44,35 @@ fn fully_bayesian_proposals_are_deterministic_and_differ_from_map() {
 }
 
 #[test]
+fn stopping_with_the_model_changes_the_stops_and_spends_the_same_budget() {
+    let cache = GittinsCache::new();
+    let plain = small(RuleKind::Offset, Threshold::Value(0.25));
+    let informed = SimulationParams {
+        stop_with_model: true,
+        ..plain.params().clone()
+    }
+    .check()
+    .unwrap();
+    assert!(informed.params().id().ends_with("-sm"));
+    let lengths =
+        |r: &TrialResult| -> Vec<usize> { r.evaluations.iter().map(|e| e.length).collect() };
+    let mut differ = 0;
+    for t in 0..4 {
+        let a = run_trial(&plain, t, trial_seed(3, t), &cache).unwrap();
+        let b = run_trial(&informed, t, trial_seed(3, t), &cache).unwrap();
+        assert_eq!(b.measurements_used(), a.measurements_used());
+        assert_eq!(
+            b,
+            run_trial(&informed, t, trial_seed(3, t), &cache).unwrap()
+        );
+        // The first proposal is the same (the same exploration and model).
+        assert_eq!(a.evaluations[0].x, b.evaluations[0].x);
+        differ += usize::from(lengths(&a) != lengths(&b));
+    }
+    assert!(differ > 0, "the model's prediction never changed a stop");
+}
+
+#[test]
 fn deterministic_for_a_seed() {
     let cache = GittinsCache::new();
     let c = small(RuleKind::Offset, Threshold::Value(0.25));

@@ -90,6 +90,11 @@ pub struct Args {
     /// averaged over 32 samples) instead of MAP.
     #[arg(long)]
     mcmc: bool,
+    /// The stopping rule decides on the evaluation's estimate fused with
+    /// the GP's prediction of the setting, made before its first
+    /// measurement (the live `stopping.with_model`).
+    #[arg(long)]
+    stop_with_model: bool,
     /// Also write every trial's inputs for another implementation of the
     /// loop to DIR/trial_NNNN.json: the exploration design, one
     /// standard-normal noise draw per measurement (consumed in measurement
@@ -201,6 +206,7 @@ pub fn params(args: &Args) -> anyhow::Result<SimulationParams> {
         candidates: args.candidates,
         restarts: args.restarts,
         fully_bayesian: args.mcmc,
+        stop_with_model: args.stop_with_model,
         model: model_options(args)?,
         ..SimulationParams::thesis(function, rule, threshold, pw)
     })
