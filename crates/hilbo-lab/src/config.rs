@@ -422,6 +422,12 @@ pub struct ExperimentConfig {
     /// search parameter, at least 5, [`default_exploration`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub exploration: Option<ExplorationSpec>,
+    /// The Sobol design of `exploration = n` fills the inner box that
+    /// leaves this share of every parameter's range free at each end, in
+    /// [0, 0.45] (default 0: the whole box). Refused with an exploration
+    /// list.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exploration_margin: Option<f64>,
     /// Maximum breaths per evaluation `N`, in 2..=200 (default 45).
     pub max_breaths: usize,
     /// Maximum seconds per evaluation, in [20, 1800] (default 150).
@@ -507,6 +513,7 @@ impl Default for ExperimentConfig {
             parameter: None,
             max_peak_force_n: DEFAULT_MAX_PEAK_FORCE_N,
             exploration: None,
+            exploration_margin: None,
             max_breaths: 45,
             max_seconds: 150.0,
             exploration_breaths: None,
@@ -662,10 +669,21 @@ impl ExperimentConfig {
                 if !(1..=64).contains(n) {
                     return Err(bad("exploration", n, "a count in 1..=64 or a list"));
                 }
-                feasible_design(&guard, *n, self.seed)
+                let margin = self.exploration_margin.unwrap_or(0.0);
+                if !(margin.is_finite() && (0.0..=0.45).contains(&margin)) {
+                    return Err(bad("exploration_margin", margin, "in [0, 0.45]"));
+                }
+                feasible_design(&guard, *n, margin, self.seed)
                     .map_err(|e| bad("exploration", n, e.to_string()))?
             }
             ExplorationSpec::List(list) => {
+                if let Some(m) = self.exploration_margin {
+                    return Err(bad(
+                        "exploration_margin",
+                        m,
+                        "unset with an exploration list (the margin places a Sobol design; a list is measured as given)",
+                    ));
+                }
                 if list.is_empty() || list.len() > 64 {
                     return Err(bad("exploration", list.len(), "1..=64 settings"));
                 }
@@ -980,18 +998,25 @@ fn guide_exploration(
 }
 
 /// `n` exploration points in the feasible set of `guard` (see the module
-/// documentation): Sobol points of the search box that the guard accepts,
-/// then projections of rejected ones.
+/// documentation): Sobol points of the search box, shrunk towards its
+/// centre to leave `margin` of every range free at each end, that the
+/// guard accepts, then projections of rejected ones.
 fn feasible_design(
     guard: &SafetyGuard,
     n: usize,
+    margin: f64,
     seed: u64,
 ) -> Result<Vec<Vec<f64>>, hilbo_core::space::SpaceError> {
     let space = guard.search_space();
     let dim = space.dim();
+    let inner = |u: &[f64]| -> Vec<f64> {
+        u.iter()
+            .map(|v| margin + (1.0 - 2.0 * margin) * v)
+            .collect()
+    };
     let first = sobol(n, dim, seed)
         .iter()
-        .map(|u| space.from_unit(u))
+        .map(|u| space.from_unit(&inner(u)))
         .collect::<Result<Vec<_>, _>>()?;
     if first.iter().all(|x| guard.accepts(x)) {
         return Ok(first);
@@ -999,7 +1024,7 @@ fn feasible_design(
     let mut kept = Vec::with_capacity(n);
     let mut rejected = Vec::new();
     for u in sobol(64 * n, dim, seed) {
-        let x = space.from_unit(&u)?;
+        let x = space.from_unit(&inner(&u))?;
         if guard.accepts(&x) {
             kept.push(x);
             if kept.len() == n {

@@ -450,3 +450,67 @@ fn the_walking_limit_is_checked_and_optional() {
     let json = serde_json::to_value(ExperimentConfig::default()).unwrap();
     assert!(json.get("walking_limit_min").is_none());
 }
+
+#[test]
+fn exploration_margin_keeps_the_design_inside_the_inner_box_and_is_checked() {
+    let full = ExperimentConfig::default().check().unwrap();
+    // 0, and no margin, are the whole box: the design of before.
+    let zero = ExperimentConfig::from_toml("exploration_margin = 0.0\n")
+        .unwrap()
+        .check()
+        .unwrap();
+    assert_eq!(zero.exploration(), full.exploration());
+    let inner = ExperimentConfig::from_toml("exploration_margin = 0.2\n")
+        .unwrap()
+        .check()
+        .unwrap();
+    assert_eq!(inner.exploration().len(), full.exploration().len());
+    let space = inner.space();
+    for (x, y) in inner.exploration().iter().zip(full.exploration()) {
+        let u = space.to_unit(x).unwrap();
+        assert!(
+            u.iter().all(|v| (0.2 - 1e-9..=0.8 + 1e-9).contains(v)),
+            "{u:?}"
+        );
+        // The same Sobol point, shrunk towards the centre.
+        let w = space.to_unit(y).unwrap();
+        for (a, b) in u.iter().zip(&w) {
+            assert!((a - (0.2 + 0.6 * b)).abs() < 1e-9);
+        }
+    }
+    // Not written when unset; written, and read back, when set.
+    let json = serde_json::to_value(ExperimentConfig::default()).unwrap();
+    assert!(json.get("exploration_margin").is_none());
+    let json = serde_json::to_value(inner.raw()).unwrap();
+    assert_eq!(json["exploration_margin"], 0.2);
+    let back: ExperimentConfig = serde_json::from_value(json).unwrap();
+    assert_eq!(back.check().unwrap().exploration(), inner.exploration());
+    for bad in ["-0.1", "0.46", "nan", "1.0"] {
+        let e = ExperimentConfig::from_toml(&format!("exploration_margin = {bad}\n"))
+            .unwrap()
+            .check()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("exploration_margin") && e.contains("in [0, 0.45]"),
+            "{bad}: {e}"
+        );
+    }
+    let e = ExperimentConfig::from_toml(
+        "exploration_margin = 0.2\nexploration = [[150.0, 5.0, 25.0, 48.0, 0.5, 0.5]]\n",
+    )
+    .unwrap()
+    .check()
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("exploration_margin") && e.contains("list"),
+        "{e}"
+    );
+    assert!(
+        ExperimentConfig::from_toml("exploration_margin = 0.45\n")
+            .unwrap()
+            .check()
+            .is_ok()
+    );
+}
