@@ -33,8 +33,10 @@
 //! never has to refuse a setting the session planned.
 //!
 //! The exploration design of `exploration = n` is the first `n` points of a
-//! scrambled Sobol sequence (seeded by `seed`) over the search box that lie
-//! in the feasible set, scanning at most `64 n` points; if fewer qualify
+//! scrambled Sobol sequence (seeded by `seed`) over the search box (with
+//! `exploration_margin = m`, over its inner box `[m, 1 - m]` of every
+//! range, the same points shrunk towards the centre) that lie in the
+//! feasible set, scanning at most `64 n` points; if fewer qualify
 //! (a feasible set under about 1/64 of the box), the rest are the
 //! projections of the first rejected points. When the whole box is feasible
 //! (the default space) this is exactly the first `n` Sobol points.
