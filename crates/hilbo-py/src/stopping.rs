@@ -193,13 +193,21 @@ impl PyStoppingRule {
 
     /// Decide after the next measurement, given the current estimate
     /// ``N(mu_t, sigma_t^2)`` and the incumbent ``N(mu*, sigma*^2)`` (each a
-    /// ``hilbo.Estimate`` or a ``(mean, variance)`` pair).
+    /// ``hilbo.Estimate`` or a ``(mean, variance)`` pair). With ``model``,
+    /// the model's prediction of the setting made before its first
+    /// measurement, the rule decides on the estimate fused with it
+    /// (precisions added; the live sessions' ``stopping.with_model``).
+    #[pyo3(signature = (estimate, incumbent, model = None))]
     fn decide(
         &mut self,
         estimate: &Bound<'_, PyAny>,
         incumbent: &Bound<'_, PyAny>,
+        model: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<PyDecision> {
-        let current = estimate_arg(estimate, "estimate")?;
+        let mut current = estimate_arg(estimate, "estimate")?;
+        if let Some(m) = model {
+            current = current.fused(&estimate_arg(m, "model")?);
+        }
         let best = estimate_arg(incumbent, "incumbent")?;
         let step = self.step + 1;
         let d = self

@@ -34,6 +34,24 @@ def test_sigma_offset_statistic_and_stop():
     assert d.step == 2
 
 
+def test_with_the_model_the_rule_decides_on_the_fused_estimate():
+    incumbent = (300.0, 16.0)
+    few = (340.0, 400.0)  # a few breaths: 40 W worse, sd 20 W
+    sharp = (300.0, 25.0)  # the model knows the setting to 5 W
+    # The fused estimate: precisions add.
+    v = 1.0 / (1.0 / 400.0 + 1.0 / 25.0)
+    m = v * (340.0 / 400.0 + 300.0 / 25.0)
+    d = hilbo.SigmaOffset(45, 0.5).decide(few, incumbent, model=sharp)
+    assert d.statistic == pytest.approx((m - 300.0) / math.sqrt(v + 16.0))
+    assert not d.stop
+    assert hilbo.SigmaOffset(45, 0.5).decide(few, incumbent).stop
+    # A vague prediction leaves the decision to the breaths.
+    vague = hilbo.SigmaOffset(45, 0.5).decide(few, incumbent, model=(300.0, 1e12))
+    assert vague.stop
+    with pytest.raises(ValueError, match="model"):
+        hilbo.SigmaOffset(45, 0.5).decide(few, incumbent, model=(300.0, -1.0))
+
+
 def test_min_measurements_hold_the_stop_back():
     rule = hilbo.SigmaOffset(10, 0.5, min_measurements=3)
     d = [rule.decide((400.0, 1.0), (300.0, 1.0)) for _ in range(3)]
