@@ -213,8 +213,9 @@ pub struct StoppingSpec {
     /// model's prediction of the setting's cost, made when the evaluation
     /// starts ([`hilbo_core::stopping::EvaluationProtocol::breath_with_model`]):
     /// a few breaths then stop a setting only when they outweigh what the
-    /// other evaluations say of it. Default false; not written when false,
-    /// so journals without it read back unchanged.
+    /// other evaluations say of it. Default false; refused with `rule =
+    /// "fixed"` and with CMA-ES, which never stop early; not written when
+    /// false, so journals without it read back unchanged.
     #[serde(skip_serializing_if = "is_false")]
     pub with_model: bool,
 }
@@ -729,6 +730,13 @@ impl ExperimentConfig {
         } else {
             self.stopping.rule
         };
+        if self.stopping.with_model && rule_kind == RuleKind::Fixed {
+            return Err(bad(
+                "stopping.with_model",
+                true,
+                "false with rule = \"fixed\" (the fixed window never stops an evaluation early)",
+            ));
+        }
         let threshold = self.stopping.threshold.unwrap_or(match rule_kind {
             RuleKind::Offset => SESSION_OFFSET,
             // The fixed window has no threshold.

@@ -450,6 +450,13 @@ impl SimulationParams {
                 "> exploration x max_measurements",
             ));
         }
+        if self.stop_with_model && (self.rule == RuleKind::Fixed || self.cmaes.is_some()) {
+            return Err(bad(
+                "stop_with_model",
+                "true".into(),
+                "false with the fixed window or CMA-ES (neither stops an evaluation early)",
+            ));
+        }
         if !(0.0..1.0).contains(&self.adaptive_success_threshold) {
             return Err(bad(
                 "adaptive_success_threshold",

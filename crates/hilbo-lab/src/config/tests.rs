@@ -514,3 +514,25 @@ fn exploration_margin_keeps_the_design_inside_the_inner_box_and_is_checked() {
             .is_ok()
     );
 }
+
+#[test]
+fn stopping_with_the_model_needs_a_rule_that_stops() {
+    let e = ExperimentConfig::from_toml("[stopping]\nrule = \"fixed\"\nwith_model = true\n")
+        .unwrap()
+        .check()
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("stopping.with_model") && e.contains("fixed"),
+        "{e}"
+    );
+    for rule in ["gittins", "offset"] {
+        let c = ExperimentConfig::from_toml(&format!(
+            "[stopping]\nrule = \"{rule}\"\nwith_model = true\n"
+        ))
+        .unwrap()
+        .check()
+        .unwrap();
+        assert!(c.stop_with_model());
+    }
+}

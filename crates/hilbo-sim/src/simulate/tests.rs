@@ -70,6 +70,15 @@ fn stopping_with_the_model_changes_the_stops_and_spends_the_same_budget() {
         differ += usize::from(lengths(&a) != lengths(&b));
     }
     assert!(differ > 0, "the model's prediction never changed a stop");
+    // The fixed window never stops early: the option is refused with it.
+    let fixed = SimulationParams {
+        stop_with_model: true,
+        ..small(RuleKind::Fixed, Threshold::Value(0.0))
+            .params()
+            .clone()
+    };
+    let e = fixed.check().unwrap_err().to_string();
+    assert!(e.contains("stop_with_model"), "{e}");
 }
 
 #[test]

@@ -92,7 +92,8 @@ pub struct Args {
     mcmc: bool,
     /// The stopping rule decides on the evaluation's estimate fused with
     /// the GP's prediction of the setting, made before its first
-    /// measurement (the live `stopping.with_model`).
+    /// measurement (the live `stopping.with_model`; not with `--rule
+    /// fixed` or CMA-ES).
     #[arg(long)]
     stop_with_model: bool,
     /// Also write every trial's inputs for another implementation of the
