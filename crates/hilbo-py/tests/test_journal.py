@@ -10,7 +10,7 @@ import pytest
 
 import hilbo
 
-# A short session on the virtual subject (as crates/hilbo/tests/run.rs).
+# A short session on the virtual subject (as crates/hilbo/tests/cli/run.rs).
 SMALL = """
 seed = 4
 exploration = 3

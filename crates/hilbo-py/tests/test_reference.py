@@ -52,7 +52,7 @@ def test_gittins_bad_input_names_the_argument():
         hilbo.gittins_index(-1, 1, 0.9)
 
 
-# Eight evaluations and four points of crates/hilbo/tests/posterior.rs, with
+# Eight evaluations and four points of crates/hilbo/tests/cli/posterior.rs, with
 # scikit-learn's posterior under fixed hyperparameters (lengthscales 60 N and
 # 12 % in raw units, signal variance 4, mean 10).
 HISTORY = [
