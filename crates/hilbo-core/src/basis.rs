@@ -23,6 +23,26 @@
 //! is still found there (the GP on the residual carries it), and `c = 0`
 //! is the constant-mean model.
 //!
+//! # The shifted bowl
+//!
+//! With [`MeanFunction::ShiftedBowl`] the mean also has one linear column
+//! `u_k - 1/2` per parameter, with weights `b_k`:
+//!
+//! ```text
+//! c q(u) + sum_k b_k (u_k - 1/2) = c sum_k (u_k - m_k)^2 + const,   m_k = 1/2 - b_k / (2 c)
+//! ```
+//!
+//! a bowl of the same curvature whose centre `m` the data choose. The tilt
+//! is held to `|b_k| <= TILT_BOUND c` ([`TILT_BOUND`] = 0.5), which keeps
+//! the centre in the middle half of the box (`m_k` in `[1/4, 3/4]`):
+//! without a bound a mean with `c = 0` would be a plane, and Expected
+//! Improvement would be drawn to the face it descends to; with the whole
+//! box allowed (`|b_k| <= c`) the centre of a few noisy evaluations often
+//! lands on a face, with the same effect (`docs/study.md`, "The shifted
+//! bowl"). The weights are solved together (all flat), the tilt is then
+//! clamped to its bound and the constant and `c` solved again with the
+//! tilt fixed; the tilt is last held to the bound of that `c`.
+//!
 //! # The weights
 //!
 //! For observations `y` with covariance `C = K + Sigma` and basis columns
@@ -61,6 +81,17 @@ pub enum MeanFunction {
     Constant,
     /// A constant and the bowl `c q(u)`, `c >= 0` (module docs).
     Bowl,
+    /// A constant, the bowl and a tilt `sum_k b_k (u_k - 1/2)` with
+    /// `|b_k| <= c`: a bowl whose centre the data choose inside the box
+    /// (module docs).
+    ShiftedBowl,
+}
+
+impl MeanFunction {
+    /// Whether the mean has the bowl (with or without the tilt).
+    pub fn has_bowl(self) -> bool {
+        matches!(self, MeanFunction::Bowl | MeanFunction::ShiftedBowl)
+    }
 }
 
 /// The bowl `q(u) = sum_k (u_k - 1/2)^2` at a unit-cube point.
@@ -74,6 +105,32 @@ pub fn bowl_with_grad(u: &[f64], c: f64, grad: &mut [f64]) -> f64 {
         *g += c * 2.0 * (v - 0.5);
     }
     bowl(u)
+}
+
+/// The bound on the shifted bowl's tilt, `|b_k| <= TILT_BOUND c`: the
+/// centre stays within `1/2 +- TILT_BOUND / 2` of the box's centre.
+pub const TILT_BOUND: f64 = 0.5;
+
+/// The tilt `sum_k b_k (u_k - 1/2)` at a unit-cube point (0 for an empty
+/// `b`).
+pub fn tilt(u: &[f64], b: &[f64]) -> f64 {
+    u.iter().zip(b).map(|(v, b)| b * (v - 0.5)).sum()
+}
+
+/// The tilt at `u`, its gradient `b` added to `grad`.
+pub fn tilt_with_grad(u: &[f64], b: &[f64], grad: &mut [f64]) -> f64 {
+    for (g, b) in grad.iter_mut().zip(b) {
+        *g += b;
+    }
+    tilt(u, b)
+}
+
+/// The centre of the shifted bowl `c q(u) + tilt(u, b)` in the unit cube:
+/// `1/2 - b_k / (2 c)` (the box's centre for `c = 0`).
+pub fn bowl_centre(c: f64, b: &[f64]) -> Vec<f64> {
+    b.iter()
+        .map(|b| if c > 0.0 { 0.5 - b / (2.0 * c) } else { 0.5 })
+        .collect()
 }
 
 /// One non-constant basis column for [`gls_weights`].

@@ -42,7 +42,9 @@ use crate::acquisition::{
     AcquisitionError, AcquisitionFunction, AcquisitionKind, AcquisitionOptimizer,
     AcquisitionOptimizerConfig, Prediction, Surrogate, SurrogateObjective,
 };
-use crate::basis::{BasisColumn, MeanFunction, bowl, bowl_with_grad, gls_weights};
+use crate::basis::{
+    BasisColumn, MeanFunction, TILT_BOUND, bowl, bowl_with_grad, gls_weights, tilt, tilt_with_grad,
+};
 use crate::fit::{FitConfig, FitError, FitParams, FittedGp};
 use crate::gp::{Gp, GpData, GpError, Hyperparameters};
 use crate::kernel::KernelKind;
@@ -185,6 +187,10 @@ pub struct OptimizerState {
     /// [`crate::basis`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bowl_weight: Option<f64>,
+    /// The shifted bowl's tilt `b` in use (absent without it,
+    /// [`crate::basis`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bowl_tilt: Option<Vec<f64>>,
 }
 
 /// The hyperparameter fit of an optimiser: what a copy that proposed on
@@ -205,6 +211,9 @@ pub struct FitUpdate {
     /// The bowl's weight fitted with them (absent without the bowl).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bowl_weight: Option<f64>,
+    /// The shifted bowl's tilt fitted with them (absent without it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bowl_tilt: Option<Vec<f64>>,
 }
 
 /// The MAP proposal on `state`, computed on a rebuilt copy of the
@@ -256,6 +265,8 @@ pub struct Optimizer {
     bowl_at: Vec<f64>,
     /// The bowl's weight `c` (0 without the bowl).
     bowl: f64,
+    /// The shifted bowl's tilt `b` (empty without it).
+    tilt: Vec<f64>,
 }
 
 /// The posterior of the latent cost: the model of the residuals plus the
@@ -271,6 +282,10 @@ pub struct Posterior<'a> {
     bowl: Option<f64>,
     /// `q` at the training points.
     bowl_at: &'a [f64],
+    /// The shifted bowl's tilt (empty without it).
+    tilt: &'a [f64],
+    /// The training points in the unit cube (for the tilt).
+    unit_x: &'a [Vec<f64>],
 }
 
 impl Posterior<'_> {
@@ -298,6 +313,11 @@ impl Posterior<'_> {
                 *m += c * q;
             }
         }
+        if !self.tilt.is_empty() {
+            for (m, u) in means.iter_mut().zip(self.unit_x) {
+                *m += tilt(u, self.tilt);
+            }
+        }
         means
     }
 }
@@ -315,7 +335,7 @@ impl Surrogate for Posterior<'_> {
             p.mean += s * prior.value(x)?;
         }
         if let Some(c) = self.bowl {
-            p.mean += c * bowl(x);
+            p.mean += c * bowl(x) + tilt(x, self.tilt);
         }
         Ok(p)
     }
@@ -335,7 +355,7 @@ impl Surrogate for Posterior<'_> {
             }
         }
         if let Some(c) = self.bowl {
-            p.mean += c * bowl_with_grad(x, c, d_mean);
+            p.mean += c * bowl_with_grad(x, c, d_mean) + tilt_with_grad(x, self.tilt, d_mean);
         }
         Ok(p)
     }
@@ -351,7 +371,8 @@ impl Surrogate for Posterior<'_> {
         if let Some(c) = self.bowl {
             let d = self.dim();
             for (i, o) in out.iter_mut().enumerate() {
-                o.mean += c * bowl(&xs[i * d..(i + 1) * d]);
+                let x = &xs[i * d..(i + 1) * d];
+                o.mean += c * bowl(x) + tilt(x, self.tilt);
             }
         }
         Ok(())
@@ -379,17 +400,43 @@ impl Optimizer {
             weight: 0.0,
             bowl_at: Vec::new(),
             bowl: 0.0,
+            tilt: Vec::new(),
         }
     }
 
     /// Whether the mean has the bowl ([`crate::basis`]).
     fn has_bowl(&self) -> bool {
-        self.config.params.mean == MeanFunction::Bowl
+        self.config.params.mean.has_bowl()
+    }
+
+    /// Whether the mean has the shifted bowl's tilt ([`crate::basis`]).
+    fn has_tilt(&self) -> bool {
+        self.config.params.mean == MeanFunction::ShiftedBowl
     }
 
     /// The bowl's weight `c` in use, if the mean has the bowl.
     pub fn bowl_weight(&self) -> Option<f64> {
         self.has_bowl().then_some(self.bowl)
+    }
+
+    /// The shifted bowl's tilt `b` in use, if the mean has it (zeros
+    /// before the first fit).
+    pub fn bowl_tilt(&self) -> Option<Vec<f64>> {
+        self.has_tilt().then(|| self.tilt_or_zeros())
+    }
+
+    /// The tilt, zeros before the first fit.
+    fn tilt_or_zeros(&self) -> Vec<f64> {
+        if self.tilt.is_empty() {
+            vec![0.0; self.space.dim()]
+        } else {
+            self.tilt.clone()
+        }
+    }
+
+    /// The bowl and the tilt at a unit-cube point (0 without the bowl).
+    fn trend(&self, u: &[f64]) -> f64 {
+        self.bowl * bowl(u) + tilt(u, &self.tilt)
     }
 
     /// Use (or, with `None`, stop using) a prior from earlier subjects. The
@@ -456,6 +503,8 @@ impl Optimizer {
             prior_at: &self.prior_at,
             bowl: self.bowl_weight(),
             bowl_at: &self.bowl_at,
+            tilt: &self.tilt,
+            unit_x: &self.unit_x,
         })
     }
 
@@ -498,10 +547,11 @@ impl Optimizer {
             Some(prior) => Some(prior.value(&u)?),
             None => None,
         };
+        let trend = self.trend(&u);
         if let Some(gp) = self.model.as_mut() {
             // Same hyperparameters until the next refit: extend the factor in
             // O(n^2); a failure only drops the model, which is then rebuilt.
-            let y = mean - self.weight * p.unwrap_or(0.0) - self.bowl * bowl(&u);
+            let y = mean - self.weight * p.unwrap_or(0.0) - trend;
             if gp.append(&u, y, noise).is_err() {
                 self.model = None;
             }
@@ -531,6 +581,11 @@ impl Optimizer {
         }
         if self.has_bowl() {
             y = residuals(&y, &self.bowl_at, self.bowl);
+        }
+        if !self.tilt.is_empty() {
+            for (y, u) in y.iter_mut().zip(&self.unit_x) {
+                *y -= tilt(u, &self.tilt);
+            }
         }
         let v: Vec<f64> = self
             .observations
@@ -579,7 +634,14 @@ impl Optimizer {
             // the weights and the constant by their closed form under it.
             let gp = Gp::new(data, &h, JitterPolicy::default())?;
             let y: Vec<f64> = self.observations.iter().map(|o| o.mean).collect();
-            let mut columns = Vec::with_capacity(2);
+            let tilt_values: Vec<Vec<f64>> = if self.has_tilt() {
+                (0..self.space.dim())
+                    .map(|k| self.unit_x.iter().map(|u| u[k] - 0.5).collect())
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            let mut columns = Vec::with_capacity(2 + tilt_values.len());
             if let Some(prior) = &self.prior {
                 let st = &prior.spec().settings;
                 columns.push(BasisColumn {
@@ -597,7 +659,37 @@ impl Optimizer {
                 upper: f64::INFINITY,
                 fallback: 0.0,
             });
-            let (m, w) = gls_weights(&gp, &y, &columns)?;
+            let (mut m, mut w) = gls_weights(&gp, &y, &columns)?;
+            if !tilt_values.is_empty() {
+                // The tilt with the constant, c and a prior's weight, all
+                // flat; the tilt then held to |b_k| <= TILT_BOUND c and the
+                // others solved again with it fixed.
+                let n_fixed = columns.len();
+                for values in &tilt_values {
+                    columns.push(BasisColumn {
+                        values,
+                        prior: None,
+                        lower: f64::NEG_INFINITY,
+                        upper: f64::INFINITY,
+                        fallback: 0.0,
+                    });
+                }
+                let (_, mut joint) = gls_weights(&gp, &y, &columns)?;
+                let b = joint.split_off(n_fixed);
+                let c = TILT_BOUND * joint[n_fixed - 1].max(0.0);
+                let b: Vec<f64> = b.iter().map(|b| b.clamp(-c, c)).collect();
+                let y_less: Vec<f64> = y
+                    .iter()
+                    .zip(&self.unit_x)
+                    .map(|(y, u)| y - tilt(u, &b))
+                    .collect();
+                columns.truncate(n_fixed);
+                (m, w) = gls_weights(&gp, &y_less, &columns)?;
+                // The re-solved c may be smaller than the first: the tilt
+                // is held to the bound of the c in use (0 with c = 0).
+                let c = TILT_BOUND * w[n_fixed - 1].max(0.0);
+                self.tilt = b.iter().map(|b| b.clamp(-c, c)).collect();
+            }
             if self.prior.is_some() {
                 self.weight = w[0];
             }
@@ -770,6 +862,8 @@ impl Optimizer {
             prior_at: &self.prior_at,
             bowl: self.bowl_weight(),
             bowl_at: &self.bowl_at,
+            tilt: &self.tilt,
+            unit_x: &self.unit_x,
         };
         let mut objective = SurrogateObjective::new(&gp, function)?;
         let optimum = self.acquisition.optimize(&mut objective, &starts)?;
@@ -869,6 +963,7 @@ impl Optimizer {
             refits: self.refits,
             prior_weight: self.prior_weight(),
             bowl_weight: self.bowl_weight(),
+            bowl_tilt: self.bowl_tilt(),
         }
     }
 
@@ -916,8 +1011,16 @@ impl Optimizer {
         if let Some(s) = fit.prior_weight {
             self.weight = s;
         }
+        if self.has_tilt() != fit.bowl_tilt.is_some() {
+            return Err(OptimizerError::BadState(
+                "the fit and the optimiser disagree on whether the bowl is shifted".into(),
+            ));
+        }
         if let Some(c) = fit.bowl_weight {
             self.bowl = c;
+        }
+        if let Some(b) = fit.bowl_tilt {
+            self.tilt = b;
         }
         self.model = None;
         Ok(())
@@ -935,6 +1038,7 @@ impl Optimizer {
             prior: self.prior().cloned(),
             prior_weight: self.prior_weight(),
             bowl_weight: self.bowl_weight(),
+            bowl_tilt: self.bowl_tilt(),
         }
     }
 
@@ -974,6 +1078,21 @@ impl Optimizer {
                 )));
             }
             opt.bowl = c;
+        }
+        if opt.has_tilt() != state.bowl_tilt.is_some() {
+            return Err(OptimizerError::BadState(
+                "a shifted bowl needs its tilt and a tilt the shifted bowl".into(),
+            ));
+        }
+        if let Some(b) = state.bowl_tilt {
+            let c = TILT_BOUND * opt.bowl;
+            if b.len() != opt.space.dim() || b.iter().any(|b| !(b.is_finite() && b.abs() <= c)) {
+                return Err(OptimizerError::BadState(format!(
+                    "the bowl's tilt needs {} finite entries within +-{c} ({TILT_BOUND} times the bowl's weight)",
+                    opt.space.dim()
+                )));
+            }
+            opt.tilt = b;
         }
         for o in &state.observations {
             opt.tell(&o.x, o.mean, o.variance)?;

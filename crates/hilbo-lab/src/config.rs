@@ -832,10 +832,14 @@ impl ExperimentConfig {
             0.05,
             10.0,
         )?;
-        if self.mcmc && self.model.mean == Some(hilbo_core::basis::MeanFunction::Bowl) {
+        if self.mcmc && self.model.mean.is_some_and(|m| m.has_bowl()) {
             return Err(bad(
                 "model.mean",
-                "bowl",
+                if self.model.mean == Some(hilbo_core::basis::MeanFunction::Bowl) {
+                    "bowl"
+                } else {
+                    "shifted_bowl"
+                },
                 "\"constant\" with mcmc = true (the MCMC proposals have a constant mean)",
             ));
         }

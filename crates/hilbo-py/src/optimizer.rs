@@ -405,7 +405,7 @@ impl PyOptimizer {
         let mcmc = mcmc_arg(mcmc, seed)?;
         if mcmc.is_some() && config.params().mean != hilbo_core::basis::MeanFunction::Constant {
             return Err(value_error(
-                "mean = \"bowl\" needs MAP proposals (mcmc=None): the fully Bayesian proposal has a constant mean",
+                "mean = \"bowl\" or \"shifted_bowl\" needs MAP proposals (mcmc=None): the fully Bayesian proposal has a constant mean",
             ));
         }
         Ok(Self::from_optimizer(

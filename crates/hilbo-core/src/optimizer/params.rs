@@ -150,8 +150,10 @@ impl ModelOptions {
         if let IncumbentRule::Penalised { kappa } = self.incumbent {
             id.push_str(&format!("-pen{kappa}"));
         }
-        if self.mean == Some(MeanFunction::Bowl) {
-            id.push_str("-bowl");
+        match self.mean {
+            Some(MeanFunction::Bowl) => id.push_str("-bowl"),
+            Some(MeanFunction::ShiftedBowl) => id.push_str("-sbowl"),
+            _ => {}
         }
         id
     }

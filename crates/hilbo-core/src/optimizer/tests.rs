@@ -340,11 +340,25 @@ fn duplicate_points_and_zero_variance_work() {
     assert!(p.acquisition.is_finite());
 }
 
-fn bowl_params() -> OptimizerParams {
+fn mean_params(mean: MeanFunction) -> OptimizerParams {
     OptimizerParams {
-        mean: MeanFunction::Bowl,
+        mean,
         ..OptimizerParams::default()
     }
+}
+
+fn bowl_params() -> OptimizerParams {
+    mean_params(MeanFunction::Bowl)
+}
+
+/// An optimiser on the unit square with `mean`, told `cost` with variance
+/// 1 at `n` points of the Sobol design of `seed`.
+fn told(mean: MeanFunction, n: usize, seed: u64, cost: impl Fn(&[f64]) -> f64) -> Optimizer {
+    let mut opt = Optimizer::new(Space::unit_cube(2), mean_params(mean).check().unwrap());
+    for u in crate::design::sobol(n, 2, seed) {
+        opt.tell(&u, cost(&u), 1.0).unwrap();
+    }
+    opt
 }
 
 /// A cost that rises from the centre of the unit square, with a valley
@@ -357,11 +371,7 @@ fn the_bowl_is_fitted_resumed_and_adopted_exactly() {
         300.0 + 40.0 * crate::basis::bowl(u)
             - 8.0 * (-((u[0] - 0.6).powi(2) + (u[1] - 0.4).powi(2)) / 0.02).exp()
     };
-    let space = Space::unit_cube(2);
-    let mut opt = Optimizer::new(space, bowl_params().check().unwrap());
-    for u in crate::design::sobol(10, 2, 3) {
-        opt.tell(&u, cost(&u), 1.0).unwrap();
-    }
+    let mut opt = told(MeanFunction::Bowl, 10, 3, cost);
     let (p, fit) = propose_on_state(opt.state()).unwrap();
     let own = opt.ask().unwrap();
     assert_eq!(p, own);
@@ -433,4 +443,102 @@ fn the_bowl_with_one_setting_gets_no_weight() {
     let p = same.ask().unwrap();
     assert!(same.space().check(&p.x).is_ok() && p.acquisition.is_finite());
     assert_eq!(same.bowl_weight(), Some(0.0));
+}
+
+/// A bowl whose minimum is off the box's centre: the shifted bowl puts its
+/// centre near the minimum, keeps the tilt within its bound, proposes near
+/// the minimum, and resumes exactly; a state whose tilt is missing, of the
+/// wrong length or beyond the bound is refused.
+#[test]
+fn the_shifted_bowl_finds_an_off_centre_minimum_and_resumes_exactly() {
+    let m = [0.8, 0.25];
+    let cost = |u: &[f64]| 300.0 + 40.0 * ((u[0] - m[0]).powi(2) + (u[1] - m[1]).powi(2));
+    let mut opt = told(MeanFunction::ShiftedBowl, 10, 3, cost);
+    let (p, fit) = propose_on_state(opt.state()).unwrap();
+    let own = opt.ask().unwrap();
+    assert_eq!(p, own);
+    let c = opt.bowl_weight().unwrap();
+    let b = opt.bowl_tilt().unwrap();
+    assert!(c > 20.0 && c < 60.0, "bowl weight {c}");
+    assert!(
+        b.iter().all(|b| b.abs() <= crate::basis::TILT_BOUND * c),
+        "{b:?} beyond {c}"
+    );
+    let centre = crate::basis::bowl_centre(c, &b);
+    for (got, want) in centre.iter().zip(m) {
+        assert!((got - want).abs() < 0.1, "centre {centre:?}, minimum {m:?}");
+    }
+    for (got, want) in own.x.iter().zip(m) {
+        assert!((got - want).abs() < 0.15, "proposal {:?}", own.x);
+    }
+    assert_eq!(fit.bowl_tilt.as_deref(), Some(&b[..]));
+    let mut adopted = Optimizer::from_state(opt.state()).unwrap();
+    adopted.adopt_fit(fit).unwrap();
+    opt.tell(&own.x, cost(&own.x), 1.0).unwrap();
+    adopted.tell(&own.x, cost(&own.x), 1.0).unwrap();
+    let json = serde_json::to_string(&opt.state()).unwrap();
+    let mut again = Optimizer::from_state(serde_json::from_str(&json).unwrap()).unwrap();
+    let a = opt.ask().unwrap();
+    assert_eq!(again.ask().unwrap(), a);
+    assert_eq!(adopted.ask().unwrap(), a);
+    let state = || -> OptimizerState { serde_json::from_str(&json).unwrap() };
+    let mut bad = state();
+    bad.bowl_tilt = None;
+    assert!(Optimizer::from_state(bad).is_err());
+    let mut bad = state();
+    bad.bowl_tilt = Some(vec![0.0]);
+    assert!(Optimizer::from_state(bad).is_err());
+    let mut bad = state();
+    let c = bad.bowl_weight.unwrap();
+    bad.bowl_tilt = Some(vec![crate::basis::TILT_BOUND * c * 1.01, 0.0]);
+    assert!(Optimizer::from_state(bad).is_err());
+    let mut bad = state();
+    bad.bowl_tilt = Some(vec![f64::NAN, 0.0]);
+    assert!(Optimizer::from_state(bad).is_err());
+    // A plain bowl's state has no tilt, and refuses one.
+    let mut plain = Optimizer::new(Space::unit_cube(2), bowl_params().check().unwrap());
+    plain.tell(&[0.2, 0.3], 1.0, 0.1).unwrap();
+    let mut bad = plain.state();
+    assert!(bad.bowl_tilt.is_none());
+    bad.bowl_tilt = Some(vec![0.0, 0.0]);
+    assert!(Optimizer::from_state(bad).is_err());
+}
+
+/// The posterior mean's gradient with the bowl and its tilt matches
+/// central finite differences.
+#[test]
+fn the_shifted_bowl_s_gradient_matches_finite_differences() {
+    let cost = |u: &[f64]| 300.0 + 40.0 * ((u[0] - 0.9).powi(2) + (u[1] - 0.2).powi(2));
+    let mut opt = told(MeanFunction::ShiftedBowl, 8, 5, cost);
+    opt.ask().unwrap();
+    assert!(opt.bowl_tilt().unwrap().iter().any(|b| b.abs() > 1.0));
+    let post = opt.posterior().unwrap();
+    let x = [0.37, 0.61];
+    let (mut dm, mut dv) = ([0.0; 2], [0.0; 2]);
+    let p = post.predict_with_grad(&x, &mut dm, &mut dv).unwrap();
+    assert_eq!(p.mean, post.predict(&x).unwrap().mean);
+    let h = 1e-6;
+    for k in 0..2 {
+        let (mut up, mut down) = (x, x);
+        up[k] += h;
+        down[k] -= h;
+        let fd = (post.predict(&up).unwrap().mean - post.predict(&down).unwrap().mean) / (2.0 * h);
+        assert!(
+            (fd - dm[k]).abs() < 1e-4 * (1.0 + fd.abs()),
+            "{k}: {fd} vs {}",
+            dm[k]
+        );
+    }
+}
+
+/// A cost with no curvature gives the bowl no weight and the shifted bowl
+/// no tilt: its model is then the constant-mean model's.
+#[test]
+fn the_shifted_bowl_without_curvature_has_no_tilt() {
+    let cost = |u: &[f64]| 300.0 - 40.0 * crate::basis::bowl(u) + 10.0 * u[0];
+    let mut opt = told(MeanFunction::ShiftedBowl, 8, 3, cost);
+    let p = opt.ask().unwrap();
+    assert!(opt.space().check(&p.x).is_ok() && p.acquisition.is_finite());
+    assert_eq!(opt.bowl_weight(), Some(0.0));
+    assert_eq!(opt.bowl_tilt(), Some(vec![0.0, 0.0]));
 }

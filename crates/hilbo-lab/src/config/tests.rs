@@ -36,6 +36,11 @@ fn the_model_section_reaches_the_optimiser_and_is_checked() {
         optimizer_params(&mcmc).unwrap().mean,
         MeanFunction::Constant
     );
+    let shifted = ExperimentConfig::from_toml("[model]\nmean = \"shifted_bowl\"\n").unwrap();
+    assert_eq!(
+        optimizer_params(&shifted).unwrap().mean,
+        MeanFunction::ShiftedBowl
+    );
     let named = ExperimentConfig::from_toml("[model]\nmean = \"constant\"\n").unwrap();
     assert_eq!(
         optimizer_params(&named).unwrap().mean,
@@ -50,6 +55,10 @@ fn the_model_section_reaches_the_optimiser_and_is_checked() {
         ("[model]\nkernel = \"rbf\"\n", "rbf"),
         ("[model]\nmean = \"round\"\n", "round"),
         ("mcmc = true\n[model]\nmean = \"bowl\"\n", "model.mean"),
+        (
+            "mcmc = true\n[model]\nmean = \"shifted_bowl\"\n",
+            "shifted_bowl",
+        ),
     ] {
         let msg = match ExperimentConfig::from_toml(text) {
             Ok(c) => c.check().err().map(|e| e.to_string()).unwrap_or_default(),

@@ -126,8 +126,9 @@ pub struct Args {
     /// posterior standard deviations (0: lowest posterior mean, the thesis).
     #[arg(long, default_value_t = 0.0)]
     incumbent_kappa: f64,
-    /// GP mean function: constant (thesis) or bowl (a constant and a
-    /// fitted curvature rising from the centre of the box to its faces).
+    /// GP mean function: constant (thesis), bowl (a constant and a fitted
+    /// curvature rising from the centre of the box to its faces) or
+    /// shifted_bowl (the bowl with a centre fitted inside the box).
     #[arg(long, default_value = "constant")]
     mean: String,
     /// Optimiser: gp (the GP with the stopping rule, default) or cmaes (the
@@ -225,10 +226,11 @@ fn model_options(args: &Args) -> anyhow::Result<ModelOptions> {
         "--incumbent-kappa must be finite and >= 0, got {}",
         args.incumbent_kappa
     );
-    let mean: MeanFunction = serde_json::from_value(serde_json::Value::String(args.mean.clone()))
-        .map_err(|_| anyhow::anyhow!("--mean must be constant or bowl"))?;
+    let mean: MeanFunction =
+        serde_json::from_value(serde_json::Value::String(args.mean.clone()))
+            .map_err(|_| anyhow::anyhow!("--mean must be constant, bowl or shifted_bowl"))?;
     Ok(ModelOptions {
-        mean: (mean == MeanFunction::Bowl).then_some(mean),
+        mean: mean.has_bowl().then_some(mean),
         kernel,
         lengthscale_prior,
         signal_prior_sigma: args.signal_prior_sigma,

@@ -90,6 +90,9 @@ pub enum MeanArg {
     Constant,
     /// A constant and the bowl ([`hilbo_core::basis`]).
     Bowl,
+    /// A constant and a bowl whose centre the data choose inside the box
+    /// ([`hilbo_core::basis`]).
+    ShiftedBowl,
 }
 
 /// The largest `--samples`: the experiment config's cap on `mcmc_samples`.
@@ -132,11 +135,12 @@ pub struct ProposeOptions {
 impl ProposeOptions {
     fn from_args(args: &Args) -> anyhow::Result<Self> {
         let mean = match (args.mean, args.mcmc) {
-            (Some(MeanArg::Bowl), true) => anyhow::bail!(
-                "--mean bowl needs MAP proposals: the fully Bayesian proposal (--mcmc) has a constant mean"
+            (Some(MeanArg::Bowl | MeanArg::ShiftedBowl), true) => anyhow::bail!(
+                "--mean bowl and shifted-bowl need MAP proposals: the fully Bayesian proposal (--mcmc) has a constant mean"
             ),
             (Some(MeanArg::Constant), _) | (None, true) => MeanFunction::Constant,
             (Some(MeanArg::Bowl), false) | (None, false) => MeanFunction::Bowl,
+            (Some(MeanArg::ShiftedBowl), false) => MeanFunction::ShiftedBowl,
         };
         Ok(Self {
             method: if args.mcmc {
@@ -297,6 +301,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         match options.mean {
             MeanFunction::Constant => "constant",
             MeanFunction::Bowl => "bowl",
+            MeanFunction::ShiftedBowl => "shifted bowl",
         }
     );
     Ok(())
