@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use hilbo_lab::journal::Journal;
 
-use crate::common::{hilbo_in, small_experiment, spawn, stderr, write};
+use crate::common::{hilbo_in, resumed_run, small_experiment, spawn, stderr, write};
 
 const FILES: [&str; 3] = ["j.sqlite", "j.sqlite-wal", "j.sqlite-shm"];
 
@@ -78,18 +78,7 @@ fn frames(wal: &[u8]) -> usize {
 }
 
 fn resume(dir: &Path) -> std::process::Output {
-    hilbo_in(
-        dir,
-        &[
-            "run",
-            "--resume",
-            "j.sqlite",
-            "--speed",
-            "max",
-            "--no-dashboard",
-            "--json",
-        ],
-    )
+    hilbo_in(dir, &resumed_run("j.sqlite"))
 }
 
 /// `--resume` refuses `dir`'s journal and changes none of its files; so

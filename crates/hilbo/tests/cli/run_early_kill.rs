@@ -11,7 +11,7 @@ use hilbo_lab::journal::Journal;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::common::{hilbo_in, small_experiment, spawn, stderr, write};
+use crate::common::{fresh_run, hilbo_in, resumed_run, small_experiment, spawn, stderr, write};
 
 fn finished(path: &Path) -> bool {
     Journal::open_read_only(path)
@@ -29,35 +29,14 @@ fn a_kill_in_the_first_100_ms_never_blocks_resume_or_a_fresh_run() {
     for i in 0..50 {
         let name = format!("k{i}.sqlite");
         let journal = dir.path().join(&name);
-        let fresh_args = [
-            "run",
-            "--config",
-            "exp.toml",
-            "--speed",
-            "max",
-            "--no-dashboard",
-            "--json",
-            "--journal",
-            name.as_str(),
-        ];
+        let fresh_args = fresh_run("exp.toml", name.as_str());
         let mut run = spawn(dir.path(), &fresh_args);
         let delay = rng.random_range(1..=100);
         std::thread::sleep(Duration::from_millis(delay));
         run.kill();
         let next = if journal.exists() {
             resumed += 1;
-            hilbo_in(
-                dir.path(),
-                &[
-                    "run",
-                    "--resume",
-                    name.as_str(),
-                    "--speed",
-                    "max",
-                    "--no-dashboard",
-                    "--json",
-                ],
-            )
+            hilbo_in(dir.path(), &resumed_run(name.as_str()))
         } else {
             fresh += 1;
             hilbo_in(dir.path(), &fresh_args)
@@ -93,56 +72,19 @@ fn an_empty_shell_left_by_an_older_version_is_replaced_with_a_notice() {
     write(dir.path(), "exp.toml", &small_experiment(3, 0.5, ""));
     std::fs::write(dir.path().join("e.sqlite"), b"").unwrap();
     // --resume cannot continue it (it holds no config) and says what to do.
-    let o = hilbo_in(
-        dir.path(),
-        &[
-            "run",
-            "--resume",
-            "e.sqlite",
-            "--speed",
-            "max",
-            "--no-dashboard",
-            "--json",
-        ],
-    );
+    let o = hilbo_in(dir.path(), &resumed_run("e.sqlite"));
     assert!(!o.status.success());
     assert!(
         stderr(&o).contains("no complete journal header"),
         "{}",
         stderr(&o)
     );
-    let o = hilbo_in(
-        dir.path(),
-        &[
-            "run",
-            "--config",
-            "exp.toml",
-            "--speed",
-            "max",
-            "--no-dashboard",
-            "--json",
-            "--journal",
-            "e.sqlite",
-        ],
-    );
+    let o = hilbo_in(dir.path(), &fresh_run("exp.toml", "e.sqlite"));
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("starting afresh"), "{}", stderr(&o));
     assert!(finished(&dir.path().join("e.sqlite")));
     // A real journal is never replaced.
-    let o = hilbo_in(
-        dir.path(),
-        &[
-            "run",
-            "--config",
-            "exp.toml",
-            "--speed",
-            "max",
-            "--no-dashboard",
-            "--json",
-            "--journal",
-            "e.sqlite",
-        ],
-    );
+    let o = hilbo_in(dir.path(), &fresh_run("exp.toml", "e.sqlite"));
     assert!(!o.status.success());
     assert!(stderr(&o).contains("exists already"), "{}", stderr(&o));
 }

@@ -10,7 +10,7 @@ use std::path::Path;
 use hilbo_lab::device::{DeviceCommand, SafetyGuard};
 use hilbo_lab::journal::Journal;
 
-use crate::common::{hilbo_in, json, stderr};
+use crate::common::{fresh_run, hilbo_in, json, stderr};
 
 const NAMES: [&str; 6] = [
     "peak_force",
@@ -49,20 +49,7 @@ fn session(
     Vec<String>,
 ) {
     std::fs::write(dir.join("exp.toml"), config).unwrap();
-    let out = hilbo_in(
-        dir,
-        &[
-            "run",
-            "--config",
-            "exp.toml",
-            "--speed",
-            "max",
-            "--no-dashboard",
-            "--json",
-            "--journal",
-            "j.sqlite",
-        ],
-    );
+    let out = hilbo_in(dir, &fresh_run("exp.toml", "j.sqlite"));
     assert!(out.status.success(), "stderr: {}", stderr(&out));
     let export = json(&hilbo_in(dir, &["export", "j.sqlite", "--json"]));
     let evaluations = export["evaluations"].as_array().unwrap().clone();

@@ -9,7 +9,9 @@ use std::time::{Duration, Instant};
 
 use hilbo_lab::journal::Journal;
 
-use crate::common::{command, dashboard_address, hilbo_in, json, small_experiment, spawn, write};
+use crate::common::{
+    command, dashboard_address, hilbo_in, json, resumed_run, small_experiment, spawn, write,
+};
 
 /// The dashboard's state (`GET /api/state`), or `Null` if it cannot be read.
 fn state(host: &str) -> serde_json::Value {
@@ -119,18 +121,7 @@ fn invalidations_survive_kill_and_resume_and_replay_exactly() {
     });
     run.kill();
 
-    let resumed = spawn(
-        dir.path(),
-        &[
-            "run",
-            "--resume",
-            "k.sqlite",
-            "--speed",
-            "max",
-            "--no-dashboard",
-            "--json",
-        ],
-    );
+    let resumed = spawn(dir.path(), &resumed_run("k.sqlite"));
     let (ok, stdout, stderr) = resumed.finish();
     assert!(ok, "stderr: {stderr}");
     let summary: serde_json::Value = serde_json::from_str(&stdout).expect("a JSON summary");

@@ -2,20 +2,10 @@
 //! binary: earlier sessions' journals become a prior that the new journal
 //! keeps, a resume needs no earlier file, a bad journal is named.
 
-use crate::common::{hilbo_in as hilbo, json, small_experiment, stderr};
+use crate::common::{fresh_run, hilbo_in as hilbo, json, resumed_run, small_experiment, stderr};
 
 fn run_args<'a>(journal: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
-    let mut a = vec![
-        "run",
-        "--config",
-        "exp.toml",
-        "--speed",
-        "max",
-        "--no-dashboard",
-        "--json",
-        "--journal",
-        journal,
-    ];
+    let mut a = fresh_run("exp.toml", journal).to_vec();
     a.extend_from_slice(extra);
     a
 }
@@ -50,18 +40,7 @@ fn earlier_journals_inform_a_session_that_resumes_without_them() {
 
     std::fs::remove_file(d.join("a.sqlite")).unwrap();
     std::fs::remove_file(d.join("b.sqlite")).unwrap();
-    let again = hilbo(
-        d,
-        &[
-            "run",
-            "--resume",
-            "new.sqlite",
-            "--speed",
-            "max",
-            "--no-dashboard",
-            "--json",
-        ],
-    );
+    let again = hilbo(d, &resumed_run("new.sqlite"));
     assert!(again.status.success(), "{}", stderr(&again));
     assert_eq!(json(&again), with);
 }

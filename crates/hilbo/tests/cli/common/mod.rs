@@ -259,6 +259,36 @@ pub fn small_experiment(seed: u64, budget_min: f64, extra: &str) -> String {
     )
 }
 
+/// The arguments of a fresh `hilbo run` on `config` into `journal`, at full
+/// speed, without the dashboard, the summary as JSON.
+pub fn fresh_run<'a>(config: &'a str, journal: &'a str) -> [&'a str; 9] {
+    [
+        "run",
+        "--config",
+        config,
+        "--speed",
+        "max",
+        "--no-dashboard",
+        "--json",
+        "--journal",
+        journal,
+    ]
+}
+
+/// The arguments of `hilbo run --resume journal`, at full speed, without
+/// the dashboard, the summary as JSON.
+pub fn resumed_run(journal: &str) -> [&str; 7] {
+    [
+        "run",
+        "--resume",
+        journal,
+        "--speed",
+        "max",
+        "--no-dashboard",
+        "--json",
+    ]
+}
+
 /// Run `hilbo` with `args` in `dir`.
 pub fn hilbo_in(dir: &Path, args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_hilbo"))
