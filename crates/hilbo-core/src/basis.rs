@@ -82,8 +82,8 @@ pub enum MeanFunction {
     /// A constant and the bowl `c q(u)`, `c >= 0` (module docs).
     Bowl,
     /// A constant, the bowl and a tilt `sum_k b_k (u_k - 1/2)` with
-    /// `|b_k| <= c`: a bowl whose centre the data choose inside the box
-    /// (module docs).
+    /// `|b_k| <= TILT_BOUND c`: a bowl whose centre the data choose in the
+    /// middle half of the box (module docs).
     ShiftedBowl,
 }
 

@@ -659,8 +659,9 @@ impl Optimizer {
                 upper: f64::INFINITY,
                 fallback: 0.0,
             });
-            let (mut m, mut w) = gls_weights(&gp, &y, &columns)?;
-            if !tilt_values.is_empty() {
+            let (m, w) = if tilt_values.is_empty() {
+                gls_weights(&gp, &y, &columns)?
+            } else {
                 // The tilt with the constant, c and a prior's weight, all
                 // flat; the tilt then held to |b_k| <= TILT_BOUND c and the
                 // others solved again with it fixed.
@@ -684,12 +685,13 @@ impl Optimizer {
                     .map(|(y, u)| y - tilt(u, &b))
                     .collect();
                 columns.truncate(n_fixed);
-                (m, w) = gls_weights(&gp, &y_less, &columns)?;
+                let (m, w) = gls_weights(&gp, &y_less, &columns)?;
                 // The re-solved c may be smaller than the first: the tilt
                 // is held to the bound of the c in use (0 with c = 0).
                 let c = TILT_BOUND * w[n_fixed - 1].max(0.0);
                 self.tilt = b.iter().map(|b| b.clamp(-c, c)).collect();
-            }
+                (m, w)
+            };
             if self.prior.is_some() {
                 self.weight = w[0];
             }

@@ -128,7 +128,8 @@ pub struct Args {
     incumbent_kappa: f64,
     /// GP mean function: constant (thesis), bowl (a constant and a fitted
     /// curvature rising from the centre of the box to its faces) or
-    /// shifted_bowl (the bowl with a centre fitted inside the box).
+    /// shifted_bowl (the bowl with its centre fitted in the middle half of
+    /// the box).
     #[arg(long, default_value = "constant")]
     mean: String,
     /// Optimiser: gp (the GP with the stopping rule, default) or cmaes (the

@@ -77,8 +77,9 @@ pub struct Args {
     pub prior_from: Vec<PathBuf>,
     /// GP mean function: bowl (a constant and a fitted curvature rising
     /// from the centre of the box to its faces; the default of MAP
-    /// proposals, as in a live session) or constant (the thesis's model;
-    /// the default, and the only one, with --mcmc).
+    /// proposals, as in a live session), shifted-bowl (the bowl with its
+    /// centre fitted in the middle half of the box) or constant (the
+    /// thesis's model; the default, and the only one, with --mcmc).
     #[arg(long, value_enum)]
     pub mean: Option<MeanArg>,
 }
@@ -91,7 +92,8 @@ pub enum MeanArg {
     /// A constant and the bowl ([`hilbo_core::basis`]).
     Bowl,
     /// A constant and a bowl whose centre the data choose inside the box
-    /// ([`hilbo_core::basis`]).
+    /// ([`hilbo_core::basis`]; also `shifted_bowl`, as in the config).
+    #[value(alias = "shifted_bowl")]
     ShiftedBowl,
 }
 
@@ -135,8 +137,13 @@ pub struct ProposeOptions {
 impl ProposeOptions {
     fn from_args(args: &Args) -> anyhow::Result<Self> {
         let mean = match (args.mean, args.mcmc) {
-            (Some(MeanArg::Bowl | MeanArg::ShiftedBowl), true) => anyhow::bail!(
-                "--mean bowl and shifted-bowl need MAP proposals: the fully Bayesian proposal (--mcmc) has a constant mean"
+            (Some(m @ (MeanArg::Bowl | MeanArg::ShiftedBowl)), true) => anyhow::bail!(
+                "--mean {} needs MAP proposals: the fully Bayesian proposal (--mcmc) has a constant mean",
+                if m == MeanArg::Bowl {
+                    "bowl"
+                } else {
+                    "shifted-bowl"
+                }
             ),
             (Some(MeanArg::Constant), _) | (None, true) => MeanFunction::Constant,
             (Some(MeanArg::Bowl), false) | (None, false) => MeanFunction::Bowl,

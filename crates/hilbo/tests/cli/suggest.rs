@@ -365,6 +365,28 @@ fn the_mean_function_is_the_live_sessions_and_can_be_chosen() {
         err.contains("--mean bowl") && err.contains("--mcmc"),
         "{err}"
     );
+    // The history's minimum is off the box's centre: the shifted bowl is
+    // its own model, proposes elsewhere, and needs MAP proposals too.
+    let shifted = json(&suggest(
+        dir.path(),
+        &text,
+        &["--json", "--mean", "shifted-bowl"],
+    ));
+    assert_eq!(shifted["mean_function"], "shifted_bowl");
+    let spelled = json(&suggest(
+        dir.path(),
+        &text,
+        &["--json", "--mean", "shifted_bowl"],
+    ));
+    assert_eq!(spelled, shifted);
+    assert_ne!(shifted["x"], default["x"]);
+    let refused = suggest(dir.path(), &text, &["--mcmc", "--mean", "shifted-bowl"]);
+    assert!(!refused.status.success());
+    let err = stderr(&refused);
+    assert!(
+        err.contains("--mean shifted-bowl") && err.contains("--mcmc"),
+        "{err}"
+    );
     let unknown = suggest(dir.path(), &text, &["--mean", "Bowl"]);
     assert!(!unknown.status.success());
     let err = stderr(&unknown);
