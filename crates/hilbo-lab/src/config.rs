@@ -10,7 +10,9 @@
 //! (the thesis's subject trials, Chapter 4: the six force-profile parameters
 //! of Table 4.1, 12 exploration points (two per parameter,
 //! [`default_exploration`]), a 5-minute break, 40 minutes of
-//! optimisation, the Gittins rule with `T = 0.35`,
+//! optimisation, fixed 45-breath measurement windows and the lower
+//! confidence bound with `beta = 2` as acquisition ([`default_acquisition`]);
+//! the Gittins rule, `rule = "gittins"`, with `T = 0.35`,
 //! [`hilbo_core::stopping::SESSION_SUCCESS_THRESHOLD`]). [`ExperimentConfig::check`]
 //! validates it once into a [`CheckedExperiment`] (the `ParamGuard` pattern):
 //! only the checked type builds an engine, and every error names the field,
@@ -54,6 +56,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use hilbo_core::acquisition::AcquisitionKind;
 use hilbo_core::basis::MeanFunction;
 use hilbo_core::design::sobol;
 use hilbo_core::estimate::{EnergyEquation, EnergyPreset, MetabolicUkfConfig};
@@ -197,7 +200,11 @@ pub enum ExplorationSpec {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct StoppingSpec {
-    /// `gittins` (default), `offset` or `fixed`.
+    /// `fixed` (default: every evaluation measured for `max_breaths`),
+    /// `gittins` or `offset`. The default is the fixed window because, with
+    /// the default acquisition (the lower confidence bound), it reached more
+    /// of the achievable reduction than either stopping rule on the
+    /// population study (`docs/study.md`, "The acquisition function").
     pub rule: RuleKind,
     /// Gittins: the success threshold `T` in `[0, 1)` (default 0.35,
     /// [`SESSION_SUCCESS_THRESHOLD`]); offset: `K` (default 0.25,
@@ -227,7 +234,7 @@ fn is_false(b: &bool) -> bool {
 impl Default for StoppingSpec {
     fn default() -> Self {
         Self {
-            rule: RuleKind::Gittins,
+            rule: RuleKind::Fixed,
             threshold: None,
             adaptive: false,
             adaptive_window: 5,
@@ -399,16 +406,44 @@ pub fn optimizer_params_for(
             field,
             value,
             allowed,
-        } => bad(format!("model.{field}"), value, allowed),
+        } => bad(field, value, allowed),
         other => bad("model", "", other.to_string()),
     })?;
     params.mean = default_mean(config, protocol);
+    params.acquisition = default_acquisition(config, protocol);
     params
         .clone()
         .check()
         .map_err(|e| bad("model", "", e.to_string()))?;
     Ok(params)
 }
+
+/// The acquisition function of a session of engine protocol `protocol`:
+/// the config's `[model] acquisition` if it names one, else the lower
+/// confidence bound `mu - 2 sigma` ([`DEFAULT_LCB_BETA`]) from protocol 5 on
+/// for MAP proposals, and log-EI with `xi = 0` (the thesis's EI) before it
+/// (so a journal written with an older protocol replays with the acquisition
+/// it was run with) and with `mcmc = true` (whose proposals were measured
+/// with log-EI only). The lower confidence bound is the default because on
+/// forty people no study had seen, together with the fixed window, it
+/// raised the share of the achievable reduction by 1.0 / 1.6 / 3.9 points
+/// at 8 / 16 / 40 minutes (34 of 40 people better at 40, interval clear of
+/// zero; `docs/study.md`, "The acquisition function").
+pub fn default_acquisition(config: &ExperimentConfig, protocol: u32) -> AcquisitionKind {
+    match config.model.acquisition {
+        Some(a) => a,
+        None if protocol >= 5 && !config.mcmc => AcquisitionKind::LowerConfidenceBound {
+            beta: DEFAULT_LCB_BETA,
+        },
+        None => AcquisitionKind::default(),
+    }
+}
+
+/// `beta` of the default acquisition, the lower confidence bound
+/// `mu - beta sigma` ([`default_acquisition`]): chosen among 0.5-7 on the
+/// tuning half of the population study, as the one value ahead of log-EI at
+/// 8, 16 and 40 minutes with either the Gittins rule or the fixed window.
+pub const DEFAULT_LCB_BETA: f64 = 2.0;
 
 /// The experiment, as written in TOML (every field optional).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -627,6 +662,28 @@ impl ExperimentConfig {
         let text = std::fs::read_to_string(path)
             .map_err(|e| ConfigError::Parse(format!("cannot read the file: {e}")).in_file(path))?;
         Self::from_toml(&text).map_err(|e| e.in_file(path))
+    }
+
+    /// What a new session refuses besides [`ExperimentConfig::check`]:
+    /// a `[stopping] threshold` with the fixed window, which has none (the
+    /// default rule since engine protocol 5; a config written for the
+    /// Gittins default of before would otherwise run without its rule).
+    /// Not part of `check`, so that a journal of an older session that
+    /// named both still resumes and replays.
+    ///
+    /// # Errors
+    /// [`ConfigError::Field`] naming `stopping.threshold`.
+    pub fn check_new_session(&self) -> Result<(), ConfigError> {
+        if let Some(t) = self.stopping.threshold
+            && self.stopping.rule == RuleKind::Fixed
+        {
+            return Err(bad(
+                "stopping.threshold",
+                t,
+                "not set with rule = \"fixed\" (the default rule: the fixed window has no threshold); name rule = \"gittins\" or \"offset\" with it",
+            ));
+        }
+        Ok(())
     }
 
     /// Validate.

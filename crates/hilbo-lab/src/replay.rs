@@ -614,6 +614,10 @@ mod tests {
             max_seconds: 60.0,
             break_min: 0.5,
             budget_min: 5.0,
+            stopping: crate::config::StoppingSpec {
+                rule: RuleKind::Gittins,
+                ..Default::default()
+            },
             ..ExperimentConfig::default()
         };
         let path = dir.join("p.sqlite");

@@ -67,6 +67,9 @@ pub const MISMATCHED_SEED: u64 = 0x4d49_534d_0000;
 /// Seed of member 0 of the confirmation population
 /// ([`Population::confirmation`]).
 pub const CONFIRMATION_SEED: u64 = 0x434f_4e46_0000;
+/// Seed of member 0 of the fresh population `n` ([`Population::fresh`]):
+/// `FRESH_SEED + n * 2^16`, member `i` adding `i`.
+pub const FRESH_SEED: u64 = 0x4652_5348_0000_0000;
 /// Draws per member before giving up on an interior optimum.
 const MAX_DRAWS: usize = 200;
 
@@ -178,6 +181,16 @@ impl Member {
     /// As [`Member::draw`].
     pub fn draw_confirmation(index: usize, space: &Space) -> Result<Self, SubjectError> {
         Self::draw_with(index, space, CONFIRMATION_SEED, &Self::ideal_ranges())
+    }
+
+    /// Member `index` of the fresh population `n` ([`Population::fresh`]):
+    /// the population's distributions from the seed `FRESH_SEED + n 2^16`.
+    ///
+    /// # Errors
+    /// As [`Member::draw`].
+    pub fn draw_fresh(index: usize, n: u32, space: &Space) -> Result<Self, SubjectError> {
+        let seed = FRESH_SEED + (u64::from(n) << 16);
+        Self::draw_with(index, space, seed, &Self::ideal_ranges())
     }
 
     /// The ranges of the ideal profile, as fractions of each parameter's
@@ -325,6 +338,21 @@ impl Population {
     pub fn confirmation(space: &Space) -> Result<Self, SubjectError> {
         let members = (0..POPULATION_SIZE)
             .map(|i| Member::draw_confirmation(i, space))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self { members })
+    }
+
+    /// The fresh population number `n` of [`POPULATION_SIZE`] members
+    /// ([`Member::draw_fresh`]): people drawn like the population's from a
+    /// seed of their own, one new set of people for each `n`, so that a
+    /// decision can be confirmed once on people no study has looked at
+    /// (each `n` is used once, and the number is written with the result).
+    ///
+    /// # Errors
+    /// As [`Population::new`].
+    pub fn fresh(n: u32, space: &Space) -> Result<Self, SubjectError> {
+        let members = (0..POPULATION_SIZE)
+            .map(|i| Member::draw_fresh(i, n, space))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Self { members })
     }
@@ -522,5 +550,39 @@ mod tests {
             Member::draw_confirmation(3, &s).unwrap().session_seed,
             fresh[3].session_seed
         );
+    }
+
+    /// Each fresh population is other people again: no seed shared with
+    /// the population, the confirmation population or another fresh one,
+    /// drawn from the same distributions, and the same people for the same
+    /// number.
+    #[test]
+    fn fresh_populations_are_new_people_drawn_alike() {
+        let s = space();
+        for i in 0..4 {
+            let seeds: Vec<u64> = [
+                Member::draw(i, &s).unwrap(),
+                Member::draw_confirmation(i, &s).unwrap(),
+                Member::draw_fresh(i, 1, &s).unwrap(),
+                Member::draw_fresh(i, 2, &s).unwrap(),
+            ]
+            .iter()
+            .map(|m| m.session_seed)
+            .collect();
+            for a in 0..seeds.len() {
+                for b in a + 1..seeds.len() {
+                    assert_ne!(seeds[a], seeds[b], "member {i}: {a} and {b}");
+                }
+            }
+            let m = Member::draw_fresh(i, 1, &s).unwrap();
+            assert_eq!(m.split, Member::draw(i, &s).unwrap().split);
+            assert!((0.10..=0.20).contains(&m.noise_cv), "{}", m.noise_cv);
+            assert!((30.0..=60.0).contains(&m.tau_s), "{}", m.tau_s);
+            assert!(min_bound_distance(m.subject.optimum(), &s) >= BOUND_MARGIN);
+            assert_eq!(
+                Member::draw_fresh(i, 1, &s).unwrap().breath_seed,
+                m.breath_seed
+            );
+        }
     }
 }

@@ -85,6 +85,11 @@ pub struct ModelOptions {
     /// ([`crate::basis`]) for a live session of engine protocol 4 or later.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mean: Option<MeanFunction>,
+    /// The acquisition function, or `None` for log-EI with `xi = 0` (the
+    /// thesis's EI, eq 1.7, computed in logs). `xi` is in the cost's own
+    /// units; the lower confidence bound's `beta` counts posterior sds.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub acquisition: Option<AcquisitionKind>,
 }
 
 impl Default for ModelOptions {
@@ -108,6 +113,7 @@ impl ModelOptions {
             fresh_candidates: false,
             incumbent: IncumbentRule::PosteriorMean,
             mean: None,
+            acquisition: None,
         }
     }
 
@@ -120,7 +126,9 @@ impl ModelOptions {
     /// `-se` / `-m32` / `-m12` (kernel), `-lsd` (dimension-scaled
     /// lengthscale prior), `-sv0.1` (signal prior sigma), `-noise`,
     /// `-noinc` (no search from the incumbent), `-fresh` (fresh candidates),
-    /// `-pen1` (penalised incumbent, `kappa = 1`).
+    /// `-pen1` (penalised incumbent, `kappa = 1`), `-bowl` / `-sbowl` (mean
+    /// function), `-ei0.1` / `-logei0.1` / `-pi0.1` / `-lcb2` (an
+    /// acquisition other than log-EI with `xi = 0`).
     pub fn suffix(&self) -> String {
         let t = Self::thesis();
         let mut id = String::new();
@@ -155,6 +163,20 @@ impl ModelOptions {
             Some(MeanFunction::ShiftedBowl) => id.push_str("-sbowl"),
             _ => {}
         }
+        match self.acquisition {
+            None => {}
+            Some(a) if a == AcquisitionKind::default() => {}
+            Some(AcquisitionKind::ExpectedImprovement { xi }) => id.push_str(&format!("-ei{xi}")),
+            Some(AcquisitionKind::LogExpectedImprovement { xi }) => {
+                id.push_str(&format!("-logei{xi}"))
+            }
+            Some(AcquisitionKind::ProbabilityOfImprovement { xi }) => {
+                id.push_str(&format!("-pi{xi}"))
+            }
+            Some(AcquisitionKind::LowerConfidenceBound { beta }) => {
+                id.push_str(&format!("-lcb{beta}"))
+            }
+        }
         id
     }
 
@@ -179,6 +201,25 @@ impl ModelOptions {
         params.fresh_candidates = self.fresh_candidates;
         params.incumbent = self.incumbent;
         params.mean = self.mean.unwrap_or_default();
+        if let Some(acquisition) = self.acquisition {
+            if let Err(crate::acquisition::AcquisitionError::InvalidParameter {
+                name,
+                value,
+                allowed,
+            }) = acquisition.validate()
+            {
+                return Err(OptimizerError::BadConfig {
+                    field: if name == "xi" {
+                        "model.acquisition.xi"
+                    } else {
+                        "model.acquisition.beta"
+                    },
+                    value: value.to_string(),
+                    allowed,
+                });
+            }
+            params.acquisition = acquisition;
+        }
         Ok(())
     }
 }

@@ -17,12 +17,25 @@ fn the_model_section_reaches_the_optimiser_and_is_checked() {
         hilbo_core::basis::MeanFunction::Bowl
     );
     assert_eq!(p.seed, 7);
-    // The default is the thesis's model with the bowl mean function, with
-    // the seed as before; a journal of protocol 3 or older, and a session
-    // with MCMC proposals, have the thesis's constant mean.
+    // The default is the thesis's model with the bowl mean function and
+    // the lower confidence bound, with the seed as before; a journal of
+    // protocol 4 or older proposes with log-EI, one of protocol 3 or older
+    // and a session with MCMC proposals have the thesis's constant mean.
     let d = optimizer_params(&ExperimentConfig::default()).unwrap();
     assert_eq!(
         d,
+        OptimizerParams {
+            seed: 1,
+            mean: MeanFunction::Bowl,
+            acquisition: hilbo_core::acquisition::AcquisitionKind::LowerConfidenceBound {
+                beta: DEFAULT_LCB_BETA
+            },
+            ..OptimizerParams::default()
+        }
+    );
+    let four = optimizer_params_for(&ExperimentConfig::default(), 4).unwrap();
+    assert_eq!(
+        four,
         OptimizerParams {
             seed: 1,
             mean: MeanFunction::Bowl,
@@ -31,6 +44,19 @@ fn the_model_section_reaches_the_optimiser_and_is_checked() {
     );
     let old = optimizer_params_for(&ExperimentConfig::default(), 3).unwrap();
     assert_eq!(old.mean, MeanFunction::Constant);
+    assert_eq!(old.acquisition, OptimizerParams::default().acquisition);
+    assert_eq!(
+        optimizer_params(
+            &ExperimentConfig::from_toml(
+                "mcmc = true
+"
+            )
+            .unwrap()
+        )
+        .unwrap()
+        .acquisition,
+        OptimizerParams::default().acquisition
+    );
     let mcmc = ExperimentConfig::from_toml("mcmc = true\n").unwrap();
     assert_eq!(
         optimizer_params(&mcmc).unwrap().mean,
@@ -41,6 +67,22 @@ fn the_model_section_reaches_the_optimiser_and_is_checked() {
         optimizer_params(&shifted).unwrap().mean,
         MeanFunction::ShiftedBowl
     );
+    let lcb = ExperimentConfig::from_toml(
+        "[model]\nacquisition = { kind = \"lower_confidence_bound\", beta = 3.5 }\n",
+    )
+    .unwrap();
+    assert_eq!(
+        optimizer_params(&lcb).unwrap().acquisition,
+        hilbo_core::acquisition::AcquisitionKind::LowerConfidenceBound { beta: 3.5 }
+    );
+    let ei = ExperimentConfig::from_toml(
+        "[model]\nacquisition = { kind = \"expected_improvement\", xi = 0.5 }\n",
+    )
+    .unwrap();
+    assert_eq!(
+        optimizer_params(&ei).unwrap().acquisition,
+        hilbo_core::acquisition::AcquisitionKind::ExpectedImprovement { xi: 0.5 }
+    );
     let named = ExperimentConfig::from_toml("[model]\nmean = \"constant\"\n").unwrap();
     assert_eq!(
         optimizer_params(&named).unwrap().mean,
@@ -50,6 +92,14 @@ fn the_model_section_reaches_the_optimiser_and_is_checked() {
         (
             "[model]\nsignal_prior_sigma = 0.0\n",
             "model.signal_prior_sigma",
+        ),
+        (
+            "[model]\nacquisition = { kind = \"lower_confidence_bound\", beta = -1.0 }\n",
+            "beta = -1",
+        ),
+        (
+            "[model]\nacquisition = { kind = \"lcb\", beta = 1.0 }\n",
+            "lcb",
         ),
         ("[model]\nkernal = \"se\"\n", "kernal"),
         ("[model]\nkernel = \"rbf\"\n", "rbf"),
@@ -236,6 +286,7 @@ fn no_debug_output_and_the_window_only_with_adaptive() {
     assert!(msg.contains("stopping.adaptive_window"), "{msg}");
     let c = ExperimentConfig {
         stopping: StoppingSpec {
+            rule: RuleKind::Gittins,
             threshold: Some(1.5),
             ..StoppingSpec::default()
         },
@@ -427,11 +478,15 @@ fn the_documented_example_is_the_defaults() {
     let example = ExperimentConfig::from_file(&path).unwrap();
     let mut defaults = ExperimentConfig::default().with_resolved_defaults();
     // The example names the values that a config without them gets from
-    // the rule or the engine protocol: the Gittins threshold, the
-    // recommendation rule and the mean function.
-    defaults.stopping.threshold = Some(SESSION_SUCCESS_THRESHOLD);
+    // the engine protocol: the recommendation rule, the mean function and
+    // the acquisition.
     defaults.recommendation.rule = Some(RecommendationRule::WellMeasured);
     defaults.model.mean = Some(hilbo_core::basis::MeanFunction::Bowl);
+    defaults.model.acquisition = Some(
+        hilbo_core::acquisition::AcquisitionKind::LowerConfidenceBound {
+            beta: DEFAULT_LCB_BETA,
+        },
+    );
     assert_eq!(example, defaults);
 }
 
@@ -544,4 +599,28 @@ fn stopping_with_the_model_needs_a_rule_that_stops() {
         .unwrap();
         assert!(c.stop_with_model());
     }
+}
+
+/// The fixed window is the default rule and has no threshold: a new
+/// session refuses one with it (a config written for the Gittins default
+/// of before would otherwise run without its rule), names the field and
+/// the way out, and accepts it with a rule that has one; `check` alone,
+/// which resumes and replays journals, still accepts both.
+#[test]
+fn a_new_session_refuses_a_threshold_without_a_rule_that_has_one() {
+    let c = ExperimentConfig::from_toml("[stopping]\nthreshold = 0.2\n").unwrap();
+    assert_eq!(c.stopping.rule, RuleKind::Fixed);
+    let msg = c.check_new_session().unwrap_err().to_string();
+    assert!(msg.starts_with("stopping.threshold = 0.2"), "{msg}");
+    assert!(msg.contains("rule = \"gittins\""), "{msg}");
+    assert!(c.clone().check().is_ok());
+    for rule in ["gittins", "offset"] {
+        let c = ExperimentConfig::from_toml(&format!(
+            "[stopping]\nrule = \"{rule}\"\nthreshold = 0.2\n"
+        ))
+        .unwrap();
+        assert!(c.check_new_session().is_ok(), "{rule}");
+        assert!(c.check().is_ok(), "{rule}");
+    }
+    assert!(ExperimentConfig::default().check_new_session().is_ok());
 }

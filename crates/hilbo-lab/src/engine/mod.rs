@@ -225,7 +225,10 @@ pub enum Phase {
 /// 4 gives the GP the bowl mean function when the config's `[model]` names
 /// none ([`crate::config::default_mean`]); an older journal proposes with a
 /// constant mean, as it was run.
-pub const PROTOCOL: u32 = 4;
+/// 5 proposes with the lower confidence bound (`beta = 2`) when the config's
+/// `[model]` names no acquisition ([`crate::config::default_acquisition`]);
+/// an older journal proposes with log-EI, as it was run.
+pub const PROTOCOL: u32 = 5;
 
 /// Seconds of session time after which a MAP proposal computed beside the
 /// loop that has not arrived raises [`AlarmKind::ProposalLate`] (once per
@@ -498,18 +501,22 @@ impl Engine {
         }
     }
 
-    /// Rebuild the (still empty) optimiser with the mean function of the
-    /// session's protocol when it is not the one of a new session
-    /// ([`crate::config::default_mean`]): an older journal proposes as it
-    /// was run.
+    /// Rebuild the (still empty) optimiser with the mean function and the
+    /// acquisition of the session's protocol when they are not those of a
+    /// new session ([`crate::config::default_mean`],
+    /// [`crate::config::default_acquisition`]): an older journal proposes
+    /// as it was run.
     fn use_protocol_model(&mut self) -> Result<(), EngineError> {
         let mean = crate::config::default_mean(self.config.raw(), self.protocol);
-        if mean == self.config.optimizer_params().mean {
+        let acquisition = crate::config::default_acquisition(self.config.raw(), self.protocol);
+        let current = self.config.optimizer_params();
+        if mean == current.mean && acquisition == current.acquisition {
             return Ok(());
         }
         let params = OptimizerParams {
             mean,
-            ..self.config.optimizer_params().clone()
+            acquisition,
+            ..current.clone()
         };
         let mut optimizer = Optimizer::new(self.config.search_space().clone(), params.check()?);
         optimizer.set_prior(self.config.prior().cloned())?;
@@ -656,7 +663,13 @@ mod rule_view_tests {
 
     #[test]
     fn the_snapshot_describes_the_rule_as_data() {
-        let engine = Engine::new(ExperimentConfig::default().check().unwrap()).unwrap();
+        let fixed = Engine::new(ExperimentConfig::default().check().unwrap()).unwrap();
+        let rule = fixed.snapshot().rule;
+        assert_eq!(rule.kind, RuleKind::Fixed);
+        assert_eq!(rule.max_measurements, 45);
+        let mut config = ExperimentConfig::default();
+        config.stopping.rule = RuleKind::Gittins;
+        let engine = Engine::new(config.check().unwrap()).unwrap();
         let rule = engine.snapshot().rule;
         assert_eq!(rule.kind, RuleKind::Gittins);
         assert_eq!(rule.threshold, Some(0.35));

@@ -899,21 +899,29 @@ fn max_breath_gap_s_is_checked() {
     assert_eq!(ExperimentConfig::default().max_breath_gap_s, 60.0);
 }
 
+/// The optimiser's settings of an engine on `config` once a session of
+/// engine protocol `protocol` has started.
+fn params_after_start(
+    config: ExperimentConfig,
+    protocol: u32,
+) -> hilbo_core::optimizer::OptimizerParams {
+    let mut engine = Engine::new(config.check().unwrap()).unwrap();
+    engine.handle(&Event::Start {
+        time_s: 0.0,
+        protocol,
+        map_beside: false,
+    });
+    engine.optimizer().config().params().clone()
+}
+
 /// A new session's GP has the bowl mean function; a journal of engine
 /// protocol 3 or older starts with the constant mean it was run with, and
 /// a config that names its mean function keeps it under every protocol.
 #[test]
 fn the_mean_function_follows_the_session_s_protocol() {
     use hilbo_core::basis::MeanFunction;
-    let mean_after_start = |config: ExperimentConfig, protocol: u32| {
-        let mut engine = Engine::new(config.check().unwrap()).unwrap();
-        engine.handle(&Event::Start {
-            time_s: 0.0,
-            protocol,
-            map_beside: false,
-        });
-        engine.optimizer().config().params().mean
-    };
+    let mean_after_start =
+        |config: ExperimentConfig, protocol: u32| params_after_start(config, protocol).mean;
     assert_eq!(
         mean_after_start(ExperimentConfig::default(), PROTOCOL),
         MeanFunction::Bowl
@@ -930,6 +938,53 @@ fn the_mean_function_follows_the_session_s_protocol() {
     assert_eq!(mean_after_start(named, 3), MeanFunction::Bowl);
     let constant = ExperimentConfig::from_toml("[model]\nmean = \"constant\"\n").unwrap();
     assert_eq!(mean_after_start(constant, PROTOCOL), MeanFunction::Constant);
+}
+
+/// A new session proposes with the lower confidence bound; a journal of
+/// engine protocol 4 or older starts with the log-EI it was run with (and
+/// its own mean function), and a config that names its acquisition keeps
+/// it under every protocol.
+#[test]
+fn the_acquisition_follows_the_session_s_protocol() {
+    use hilbo_core::acquisition::AcquisitionKind;
+    use hilbo_core::basis::MeanFunction;
+    let params_after_start = |config: ExperimentConfig, protocol: u32| {
+        let p = params_after_start(config, protocol);
+        (p.acquisition, p.mean)
+    };
+    let lcb = AcquisitionKind::LowerConfidenceBound {
+        beta: crate::config::DEFAULT_LCB_BETA,
+    };
+    let log_ei = AcquisitionKind::default();
+    assert_eq!(
+        params_after_start(ExperimentConfig::default(), PROTOCOL),
+        (lcb, MeanFunction::Bowl)
+    );
+    assert_eq!(
+        params_after_start(ExperimentConfig::default(), 4),
+        (log_ei, MeanFunction::Bowl)
+    );
+    assert_eq!(
+        params_after_start(ExperimentConfig::default(), 3),
+        (log_ei, MeanFunction::Constant)
+    );
+    let named = ExperimentConfig::from_toml(
+        "[model]\nacquisition = { kind = \"lower_confidence_bound\", beta = 3.0 }\n",
+    )
+    .unwrap();
+    assert_eq!(
+        params_after_start(named.clone(), 4).0,
+        AcquisitionKind::LowerConfidenceBound { beta: 3.0 }
+    );
+    assert_eq!(
+        params_after_start(named, PROTOCOL).0,
+        AcquisitionKind::LowerConfidenceBound { beta: 3.0 }
+    );
+    let thesis = ExperimentConfig::from_toml(
+        "[model]\nacquisition = { kind = \"log_expected_improvement\", xi = 0.0 }\n",
+    )
+    .unwrap();
+    assert_eq!(params_after_start(thesis, PROTOCOL).0, log_ei);
 }
 
 /// The session time at which exploration ended, from the phase changes.

@@ -1,6 +1,7 @@
 //! Tests of [`super`].
 
 use super::*;
+use hilbo_core::acquisition::AcquisitionKind;
 use hilbo_core::kernel::KernelKind;
 use hilbo_core::optimizer::IncumbentRule;
 use hilbo_core::prior::LengthscalePrior;
@@ -342,6 +343,41 @@ fn model_options_reach_the_optimiser_and_the_id() {
         c.optimizer.incumbent,
         IncumbentRule::Penalised { kappa: 1.0 }
     );
+    let lcb = SimulationParams {
+        model: ModelOptions {
+            acquisition: Some(AcquisitionKind::LowerConfidenceBound { beta: 2.0 }),
+            ..ModelOptions::thesis()
+        },
+        ..base.clone()
+    };
+    assert_eq!(lcb.id(), "branin-fixed-0-exact-lcb2");
+    assert_eq!(
+        lcb.check().unwrap().optimizer.acquisition,
+        AcquisitionKind::LowerConfidenceBound { beta: 2.0 }
+    );
+    // Naming the default acquisition is the thesis's id.
+    let named = SimulationParams {
+        model: ModelOptions {
+            acquisition: Some(AcquisitionKind::default()),
+            ..ModelOptions::thesis()
+        },
+        ..base.clone()
+    };
+    assert_eq!(named.id(), "branin-fixed-0-exact");
+    let bad_beta = SimulationParams {
+        model: ModelOptions {
+            acquisition: Some(AcquisitionKind::LowerConfidenceBound { beta: -1.0 }),
+            ..ModelOptions::thesis()
+        },
+        ..base.clone()
+    };
+    assert!(matches!(
+        bad_beta.check(),
+        Err(SimulationError::BadConfig {
+            field: "model.acquisition.beta",
+            ..
+        })
+    ));
     let bad = SimulationParams {
         model: ModelOptions {
             signal_prior_sigma: 0.0,

@@ -275,6 +275,12 @@ fn plan(args: &Args) -> anyhow::Result<Plan> {
         Some(path) if !resume => e.in_file(path),
         _ => e,
     })?;
+    if !resume {
+        config.check_new_session().map_err(|e| match &args.config {
+            Some(path) => e.in_file(path),
+            None => e,
+        })?;
+    }
     source.check_input()?;
     if !resume
         && Journal::discard_incomplete(&journal)

@@ -232,6 +232,7 @@ fn model_options(args: &Args) -> anyhow::Result<ModelOptions> {
             .map_err(|_| anyhow::anyhow!("--mean must be constant, bowl or shifted_bowl"))?;
     Ok(ModelOptions {
         mean: mean.has_bowl().then_some(mean),
+        acquisition: None,
         kernel,
         lengthscale_prior,
         signal_prior_sigma: args.signal_prior_sigma,

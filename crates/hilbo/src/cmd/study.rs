@@ -61,6 +61,7 @@ use anyhow::{Context, bail};
 use rayon::prelude::*;
 use serde::Serialize;
 
+use hilbo_core::acquisition::AcquisitionKind;
 use hilbo_core::estimate::BreathStream;
 use hilbo_core::estimate::{Estimator, FixedTauLeastSquares, LeastSquaresConfig};
 use hilbo_core::optimizer::Optimizer;
@@ -94,6 +95,8 @@ pub enum PopulationChoice {
     Confirmation,
     /// [`Population::mismatched`].
     Corner,
+    /// [`Population::fresh`], number `--fresh`.
+    Fresh,
 }
 
 /// Arguments of `hilbo study`.
@@ -110,10 +113,19 @@ pub struct Args {
     /// 70-85 % of its range, so every member's best setting lies towards
     /// one corner of the box, for checking that a decision does not rest on
     /// best settings near the centre).
+    /// Or `fresh`: forty new people drawn like `main`'s from a seed of their
+    /// own, one set for each number `--fresh N` (1, 2, ...), so that each
+    /// decision can be confirmed once on people no study has looked at.
     #[arg(long, value_enum, default_value_t = PopulationChoice::Main)]
     population: PopulationChoice,
+    /// The number of the fresh population (`--population fresh`), >= 1.
+    #[arg(long)]
+    fresh: Option<u32>,
     /// A built-in configuration: `default`, `fixed-window` (the default with
-    /// the fixed window), `earlier-studies` (fixed 2-minute windows,
+    /// the fixed window, which is the default's rule since engine protocol
+    /// 5), `gittins` (the default with the Gittins rule, `T = 0.35`),
+    /// `log-ei` (the default with log-EI, the acquisition before protocol
+    /// 5), `earlier-studies` (fixed 2-minute windows,
     /// least squares, outside the engine), `earlier-studies-external` (the
     /// same protocol with the proposals of `--proposer`) or `cmaes` (the
     /// CMA-ES protocol through the engine, `[optimiser] kind = "cmaes"`).
@@ -216,6 +228,16 @@ fn builtin(name: &str, proposer: Option<&String>) -> anyhow::Result<Protocol> {
             c.stopping.rule = RuleKind::Fixed;
             Protocol::Engine(Box::new(c))
         }
+        "gittins" => {
+            let mut c = ExperimentConfig::default();
+            c.stopping.rule = RuleKind::Gittins;
+            Protocol::Engine(Box::new(c))
+        }
+        "log-ei" => {
+            let mut c = ExperimentConfig::default();
+            c.model.acquisition = Some(AcquisitionKind::default());
+            Protocol::Engine(Box::new(c))
+        }
         "earlier-studies" => Protocol::EarlierStudies(Box::default(), None),
         "earlier-studies-external" => match proposer {
             Some(cmd) => Protocol::EarlierStudies(Box::default(), Some(cmd.clone())),
@@ -228,7 +250,7 @@ fn builtin(name: &str, proposer: Option<&String>) -> anyhow::Result<Protocol> {
         }
         other => {
             bail!(
-                "unknown --variant {other:?}: use default, fixed-window, earlier-studies, earlier-studies-external or cmaes"
+                "unknown --variant {other:?}: use default, fixed-window, gittins, log-ei, earlier-studies, earlier-studies-external or cmaes"
             )
         }
     })
@@ -259,13 +281,16 @@ fn variants(args: &Args) -> anyhow::Result<Vec<Variant>> {
         let config =
             ExperimentConfig::from_toml(&text).with_context(|| format!("in {}", path.display()))?;
         check_without_prior(&config).with_context(|| format!("in {}", path.display()))?;
+        config
+            .check_new_session()
+            .with_context(|| format!("in {}", path.display()))?;
         out.push(Variant {
             label,
             protocol: Protocol::Engine(Box::new(config)),
         });
     }
     if out.is_empty() {
-        for name in ["default", "fixed-window"] {
+        for name in ["default", "gittins"] {
             out.push(Variant {
                 label: name.into(),
                 protocol: builtin(name, args.proposer.as_ref())?,
@@ -514,12 +539,14 @@ fn run_earlier_studies(
     let energy = *checked.energy();
     let mut stream = stream_of(member);
     let mut proposals = match proposer {
-        // The earlier studies' GP (BoTorch's SingleTaskGP) has a constant
-        // mean, whatever the engine's default.
+        // The earlier studies' GP (BoTorch's SingleTaskGP, proposing by
+        // expected improvement) has a constant mean and log-EI, whatever
+        // the engine's defaults.
         None => Proposals::Map(Box::new(Optimizer::new(
             space.clone(),
             hilbo_core::optimizer::OptimizerParams {
                 mean: hilbo_core::basis::MeanFunction::Constant,
+                acquisition: AcquisitionKind::default(),
                 ..checked.optimizer_params().clone()
             }
             .check()?,
@@ -638,7 +665,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         PopulationChoice::Main => Population::new(&space)?,
         PopulationChoice::Confirmation => Population::confirmation(&space)?,
         PopulationChoice::Corner => Population::mismatched(&space)?,
+        PopulationChoice::Fresh => match args.fresh {
+            Some(n) if n >= 1 => Population::fresh(n, &space)?,
+            Some(n) => bail!("--fresh must be >= 1, got {n}"),
+            None => bail!("--population fresh needs --fresh N (the population's number, >= 1)"),
+        },
     };
+    if args.fresh.is_some() && args.population != PopulationChoice::Fresh {
+        bail!("--fresh is the number of a fresh population; it needs --population fresh");
+    }
     let mut scaled: Vec<Member> = population.subset(subset).into_iter().cloned().collect();
     if let Some(n) = args.limit {
         scaled.truncate(n);
@@ -822,11 +857,11 @@ fn summarise(
     Ok(StudyReport {
         subjects: subset.to_string(),
         population: match args.population {
-            PopulationChoice::Main => "main",
-            PopulationChoice::Confirmation => "confirmation",
-            PopulationChoice::Corner => "corner",
-        }
-        .into(),
+            PopulationChoice::Main => "main".into(),
+            PopulationChoice::Confirmation => "confirmation".into(),
+            PopulationChoice::Corner => "corner".into(),
+            PopulationChoice::Fresh => format!("fresh {}", args.fresh.unwrap_or_default()),
+        },
         members: members.iter().map(|m| m.index).collect(),
         configs: variants.iter().map(|v| v.label.clone()).collect(),
         budgets: args.budgets.clone(),

@@ -6,19 +6,21 @@
 //! ([`hilbo_core::optimizer::Optimizer`] with its default settings: Matérn
 //! 5/2 kernel, MAP hyperparameters fitted on unit-cube inputs and
 //! standardised outputs, incumbent = lowest posterior mean over the observed
-//! points, log-EI maximised over the space), with the mean function of a
-//! live session: the bowl ([`hilbo_core::basis`], `docs/study.md`) for MAP
-//! proposals, the constant for `--mcmc` (whose model has a constant mean);
-//! `--mean constant` gives the thesis's constant-mean model, which is also
-//! the model of `hilbo posterior`. Each history row enters the GP with its
-//! own fixed noise variance (thesis eq 1.11). The same history, space and
-//! `--seed` always give the same proposal.
+//! points), with the mean function and the acquisition of a live session:
+//! the bowl ([`hilbo_core::basis`], `docs/study.md`) and the lower
+//! confidence bound `mu - 2 sigma` for MAP proposals, the constant and
+//! log-EI for `--mcmc` (whose model has a constant mean); `--mean constant
+//! --acquisition log-ei` gives the thesis's model and EI, the model of
+//! `hilbo posterior`. Each history row enters the GP with its own fixed
+//! noise variance (thesis eq 1.11). The same history, space and `--seed`
+//! always give the same proposal.
 //!
 //! The reported `acquisition` is the value of the acquisition function
-//! actually maximised, log-EI (natural logarithm of the expected improvement,
-//! eq 1.7 with `xi = 0`); `mean` and `variance` are the posterior of the
-//! latent cost at the proposed setting, in the units of the history's `mean`
-//! column.
+//! actually maximised: `beta sigma - mu` for the lower confidence bound (in
+//! the units of the history's `mean` column), log-EI (natural logarithm of
+//! the expected improvement, eq 1.7 with `xi = 0`) for `log-ei`; `mean` and
+//! `variance` are the posterior of the latent cost at the proposed setting,
+//! in the units of the history's `mean` column.
 //!
 //! `--prior-from A.sqlite B.sqlite ...` adds a prior from earlier subjects'
 //! journals (over the same space): a population prior mean whose weight is
@@ -31,6 +33,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use hilbo_core::acquisition::AcquisitionKind;
 use hilbo_core::basis::MeanFunction;
 use hilbo_core::optimizer::{Optimizer, OptimizerParams, Proposal, ProposalSource};
 use hilbo_core::space::Space;
@@ -82,6 +85,26 @@ pub struct Args {
     /// thesis's model; the default, and the only one, with --mcmc).
     #[arg(long, value_enum)]
     pub mean: Option<MeanArg>,
+    /// Acquisition: lcb (the minimum of the lower confidence bound `mu -
+    /// beta sigma`, `beta` from --beta; the default of MAP proposals, as in
+    /// a live session) or log-ei (the thesis's expected improvement, in
+    /// logs; the default with --mcmc).
+    #[arg(long, value_enum)]
+    pub acquisition: Option<AcquisitionArg>,
+    /// `beta` of `--acquisition lcb`, finite and > 0 (default 2, a live
+    /// session's).
+    #[arg(long, value_name = "BETA")]
+    pub beta: Option<f64>,
+}
+
+/// `--acquisition`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum AcquisitionArg {
+    /// The lower confidence bound `mu - beta sigma`.
+    Lcb,
+    /// Log expected improvement with `xi = 0`.
+    #[value(alias = "log_ei")]
+    LogEi,
 }
 
 /// `--mean`.
@@ -132,6 +155,8 @@ pub struct ProposeOptions {
     pub prior: Option<hilbo_core::transfer::PopulationPrior>,
     /// The GP's mean function (the constant only with MCMC).
     pub mean: MeanFunction,
+    /// The acquisition function.
+    pub acquisition: AcquisitionKind,
 }
 
 impl ProposeOptions {
@@ -149,7 +174,26 @@ impl ProposeOptions {
             (Some(MeanArg::Bowl), false) | (None, false) => MeanFunction::Bowl,
             (Some(MeanArg::ShiftedBowl), false) => MeanFunction::ShiftedBowl,
         };
+        let lcb = || {
+            let beta = args.beta.unwrap_or(hilbo_lab::config::DEFAULT_LCB_BETA);
+            AcquisitionKind::lower_confidence_bound(beta).map_err(|_| {
+                anyhow::anyhow!("--beta {beta} is not allowed: must be finite and > 0")
+            })
+        };
+        let acquisition = match args.acquisition {
+            Some(AcquisitionArg::Lcb) => lcb()?,
+            None if !args.mcmc => lcb()?,
+            Some(AcquisitionArg::LogEi) | None => {
+                if args.beta.is_some() {
+                    anyhow::bail!(
+                        "--beta is the lower confidence bound's: it needs --acquisition lcb (the default only of MAP proposals)"
+                    );
+                }
+                AcquisitionKind::default()
+            }
+        };
         Ok(Self {
+            acquisition,
             method: if args.mcmc {
                 Method::FullyBayesian {
                     samples: args.samples,
@@ -212,6 +256,7 @@ fn told_optimizer(
     let config = OptimizerParams {
         seed: options.seed,
         mean: options.mean,
+        acquisition: options.acquisition,
         ..OptimizerParams::default()
     }
     .check()?;
@@ -241,6 +286,8 @@ struct JsonProposal<'a> {
     variance: f64,
     names: &'a [String],
     acquisition_function: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    beta: Option<f64>,
     incumbent_mean: f64,
     observations: usize,
     method: &'static str,
@@ -269,6 +316,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let p = propose(&history, &space, &options)
         .with_context(|| format!("no proposal for the history {}", args.history.display()))?;
+    let beta = match options.acquisition {
+        AcquisitionKind::LowerConfidenceBound { beta } => Some(beta),
+        _ => None,
+    };
     if args.json {
         return print_json(&JsonProposal {
             x: &p.x,
@@ -276,7 +327,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             mean: p.posterior.mean(),
             variance: p.posterior.variance(),
             names: &history.names,
-            acquisition_function: "log_ei",
+            acquisition_function: if beta.is_some() { "lcb" } else { "log_ei" },
+            beta,
             incumbent_mean: p.incumbent_mean,
             observations: p.observations,
             method: match p.source {
@@ -299,10 +351,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         p.posterior.variance(),
         p.posterior.variance().sqrt()
     );
-    println!(
-        "log expected improvement {} over the incumbent mean {}",
-        p.acquisition, p.incumbent_mean
-    );
+    match beta {
+        Some(beta) => println!(
+            "lower confidence bound there: mean - {beta} sd = {} (the incumbent mean is {})",
+            -p.acquisition, p.incumbent_mean
+        ),
+        None => println!(
+            "log expected improvement {} over the incumbent mean {}",
+            p.acquisition, p.incumbent_mean
+        ),
+    }
     println!(
         "mean function: {}",
         match options.mean {

@@ -14,8 +14,12 @@ min_breaths = 3
 max_seconds = 60.0
 break_min = 0.5
 budget_min = 5.0
+[stopping]
+rule = "gittins"
 "#;
 
+/// A session of [`SMALL`] (the Gittins rule) with `extra` lines of its
+/// `[stopping]` table.
 fn session(dir: &Path, extra: &str) -> std::path::PathBuf {
     let cfg = write(dir, "exp.toml", &format!("{SMALL}{extra}"));
     let j = dir.join("s.sqlite");
@@ -141,10 +145,7 @@ fn a_bad_rule_is_refused() {
 #[test]
 fn adaptive_thresholds_replay_exactly() {
     let dir = tempfile::tempdir().unwrap();
-    let j = session(
-        dir.path(),
-        "[stopping]\nadaptive = true\nadaptive_window = 3\n",
-    );
+    let j = session(dir.path(), "adaptive = true\nadaptive_window = 3\n");
     let r = json(&hilbo(&["replay", s(&j), "--json"]));
     assert_eq!(r["reproduced"], true, "{}", r["first_mismatch"]);
     assert!(

@@ -30,7 +30,7 @@ fn identical_configs_pair_to_zero_and_subsets_follow_parity() {
     let b = write(
         dir.path(),
         "b.toml",
-        &small_experiment(1, 1.0, "[stopping]\nrule = \"fixed\""),
+        &small_experiment(1, 1.0, "[stopping]\nrule = \"gittins\""),
     );
     let a_arg = format!("same={}", s(&a));
     let r = study(&[
@@ -80,7 +80,7 @@ fn identical_configs_pair_to_zero_and_subsets_follow_parity() {
                     && t["optimisation_evaluations"] != sess["optimisation_evaluations"]
             })
     });
-    assert!(differs, "the fixed window should change the sessions");
+    assert!(differs, "the Gittins rule should change the sessions");
     let r = study(&["--subjects", "tuning", "--config", s(&a)]);
     assert_eq!(r["members"], serde_json::json!([0, 2]));
 }

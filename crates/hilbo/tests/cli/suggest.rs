@@ -328,6 +328,70 @@ fn mcmc_proposal_is_inside_the_space_and_reproducible() {
     assert!(stderr(&bad).contains("samples"), "{}", stderr(&bad));
 }
 
+/// The acquisition is a live session's: the lower confidence bound with
+/// `beta = 2` for MAP proposals, log-EI for the fully Bayesian one; each can
+/// be chosen, and `--beta` without the bound is refused.
+#[test]
+fn the_acquisition_is_the_live_sessions_and_can_be_chosen() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = history_csv(&history(10, 3));
+    let default = json(&suggest(dir.path(), &text, &["--json"]));
+    assert_eq!(default["acquisition_function"], "lcb");
+    assert_eq!(default["beta"], 2.0);
+    // The value maximised is beta sd - mean at the proposal.
+    let (m, v) = (
+        default["mean"].as_f64().unwrap(),
+        default["variance"].as_f64().unwrap(),
+    );
+    let a = default["acquisition"].as_f64().unwrap();
+    assert!(
+        (a - (2.0 * v.sqrt() - m)).abs() <= 1e-6 * m.abs(),
+        "{a} vs {m}, {v}"
+    );
+    let named = json(&suggest(
+        dir.path(),
+        &text,
+        &["--json", "--acquisition", "lcb", "--beta", "2"],
+    ));
+    assert_eq!(named, default);
+    let wide = json(&suggest(dir.path(), &text, &["--json", "--beta", "6"]));
+    assert_eq!(wide["beta"], 6.0);
+    assert_ne!(wide["x"], default["x"]);
+    let ei = json(&suggest(
+        dir.path(),
+        &text,
+        &["--json", "--acquisition", "log-ei"],
+    ));
+    assert_eq!(ei["acquisition_function"], "log_ei");
+    assert!(ei.get("beta").is_none());
+    assert_ne!(ei["x"], default["x"]);
+    let mcmc = json(&suggest(
+        dir.path(),
+        &text,
+        &["--json", "--mcmc", "--samples", "4"],
+    ));
+    assert_eq!(mcmc["acquisition_function"], "log_ei");
+    for (extra, needle) in [
+        (&["--beta", "0"][..], "--beta 0"),
+        (&["--beta", "nan"][..], "--beta NaN"),
+        (
+            &["--acquisition", "log-ei", "--beta", "2"][..],
+            "--acquisition lcb",
+        ),
+        (&["--mcmc", "--beta", "2"][..], "--acquisition lcb"),
+    ] {
+        let out = suggest(dir.path(), &text, extra);
+        assert!(!out.status.success(), "{extra:?}");
+        let err = stderr(&out);
+        assert!(err.contains(needle), "{extra:?}: {err}");
+    }
+    let text_out = String::from_utf8_lossy(&suggest(dir.path(), &text, &[]).stdout).into_owned();
+    assert!(
+        text_out.contains("lower confidence bound there: mean - 2 sd"),
+        "{text_out}"
+    );
+}
+
 #[test]
 fn the_mean_function_is_the_live_sessions_and_can_be_chosen() {
     let dir = tempfile::tempdir().unwrap();
