@@ -43,10 +43,20 @@ pub fn print_session_summary(heading: &str, s: &Summary) {
         s.time_used_s / 60.0,
         s.optimisation_time_s / 60.0
     );
-    println!(
-        "  evaluations     {} ({} optimising; a fixed window would have completed {:.1}: {:.1} saved by stopping)",
-        s.evaluations, s.optimisation_evaluations, s.fixed_window_evaluations, s.evaluations_saved
-    );
+    if s.optimisation_evaluations as f64 == s.fixed_window_evaluations {
+        println!(
+            "  evaluations     {} ({} optimising; the fixed window stops none early)",
+            s.evaluations, s.optimisation_evaluations
+        );
+    } else {
+        println!(
+            "  evaluations     {} ({} optimising; a fixed window would have completed {:.1}: {:.1} saved by stopping)",
+            s.evaluations,
+            s.optimisation_evaluations,
+            s.fixed_window_evaluations,
+            s.evaluations_saved
+        );
+    }
     if s.invalid_evaluations > 0 {
         println!(
             "  invalid         {} evaluation(s) marked invalid by the operator (kept in the journal, not in the model)",

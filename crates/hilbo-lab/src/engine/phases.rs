@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 
 use hilbo_core::Estimate;
 use hilbo_core::estimate::{Estimator, MetabolicUkf, Recording, TuneConfig, tune};
-use hilbo_core::stopping::{ExplorationTraces, StopReason, Window};
+use hilbo_core::stopping::{ExplorationTraces, RuleKind, StopReason, Window};
 
 use crate::device::{DeviceCommand, ProfileParams};
 
@@ -402,8 +402,10 @@ impl Engine {
             .filter(|e| e.phase == Phase::Optimisation)
             .collect();
         let optimisation_breaths: usize = opt.iter().map(|e| e.breaths).sum();
-        // A CMA-ES evaluation is a fixed window already: nothing is saved.
-        let fixed = if self.cmaes.is_some() {
+        // A CMA-ES evaluation or one of the fixed window is a full window
+        // already (one cut by the budget or an operator's skip is not a
+        // stop): nothing is saved.
+        let fixed = if self.cmaes.is_some() || self.config.rule().kind() == RuleKind::Fixed {
             opt.len() as f64
         } else {
             optimisation_breaths as f64 / self.config.max_breaths() as f64

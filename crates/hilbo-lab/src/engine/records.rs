@@ -220,8 +220,8 @@ pub struct Summary {
     /// Optimisation breaths used.
     pub optimisation_breaths: usize,
     /// Evaluations a fixed window of `max_breaths` would have completed with
-    /// the same breaths (for the CMA-ES protocol, whose windows are fixed
-    /// already, the evaluations themselves).
+    /// the same breaths (for the CMA-ES protocol and the fixed window, whose
+    /// windows are fixed already, the evaluations themselves).
     pub fixed_window_evaluations: f64,
     /// `optimisation_evaluations - fixed_window_evaluations`.
     pub evaluations_saved: f64,

@@ -88,6 +88,36 @@ fn progress_lines_and_bad_config() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("phase -> Optimisation"), "{text}");
     assert!(text.contains("session summary"), "{text}");
+    // The default rule is the fixed window, which stops nothing early
+    // (the budget's cut of the last evaluation is not a stop).
+    assert!(text.contains("the fixed window stops none early"), "{text}");
+    assert!(!text.contains("saved by stopping"), "{text}");
+    std::fs::write(
+        dir.path().join("gittins.toml"),
+        format!("{SMALL}[stopping]\nrule = \"gittins\"\n"),
+    )
+    .unwrap();
+    let out = hilbo(
+        dir.path(),
+        &[
+            "run",
+            "--config",
+            "gittins.toml",
+            "--speed",
+            "max",
+            "--budget-min",
+            "2",
+            "--no-dashboard",
+            "--journal",
+            "g.sqlite",
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("saved by stopping"), "{text}");
     std::fs::write(dir.path().join("bad.toml"), "max_breaths = 1\n").unwrap();
     let out = hilbo(
