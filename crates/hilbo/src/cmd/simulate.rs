@@ -132,6 +132,10 @@ pub struct Args {
     /// the box).
     #[arg(long, default_value = "constant")]
     mean: String,
+    /// Lower confidence bound `mu - BETA sigma` as acquisition, BETA > 0
+    /// (a live session's default is 2); without it, log-EI (the thesis's).
+    #[arg(long, value_name = "BETA")]
+    lcb: Option<f64>,
     /// Optimiser: gp (the GP with the stopping rule, default) or cmaes (the
     /// CMA-ES protocol: fixed windows of N, generations told at once, the
     /// CMA-ES mean as the estimated minimum; `--rule` and `--threshold` are
@@ -232,7 +236,14 @@ fn model_options(args: &Args) -> anyhow::Result<ModelOptions> {
             .map_err(|_| anyhow::anyhow!("--mean must be constant, bowl or shifted_bowl"))?;
     Ok(ModelOptions {
         mean: mean.has_bowl().then_some(mean),
-        acquisition: None,
+        acquisition: match args.lcb {
+            None => None,
+            Some(beta) => Some(
+                hilbo_core::acquisition::AcquisitionKind::lower_confidence_bound(beta).map_err(
+                    |_| anyhow::anyhow!("--lcb {beta} is not allowed: must be finite and > 0"),
+                )?,
+            ),
+        },
         kernel,
         lengthscale_prior,
         signal_prior_sigma: args.signal_prior_sigma,

@@ -67,6 +67,43 @@ fn simulate_json_is_deterministic_for_a_seed() {
     assert!(d1.join("trials.csv").exists());
 }
 
+/// `--lcb BETA` proposes with the lower confidence bound: the run's id and
+/// config say so, its trials differ from log-EI's on the same seed, and a
+/// BETA that is not finite and positive is refused naming the flag.
+#[test]
+fn simulate_takes_the_lower_confidence_bound() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("ei"), tmp.path().join("lcb"));
+    let rule = ["--rule", "offset", "--threshold", "0.25", "--pw", "exact"];
+    let ei = simulate(a.to_str().unwrap(), &[&rule[..], &["--json"]].concat());
+    let lcb = simulate(
+        b.to_str().unwrap(),
+        &[&rule[..], &["--json", "--lcb", "2"]].concat(),
+    );
+    ok(&ei);
+    ok(&lcb);
+    let (ei, lcb): (serde_json::Value, serde_json::Value) = (
+        serde_json::from_slice(&ei.stdout).unwrap(),
+        serde_json::from_slice(&lcb.stdout).unwrap(),
+    );
+    assert!(
+        lcb["id"].as_str().unwrap().ends_with("-lcb2"),
+        "{}",
+        lcb["id"]
+    );
+    assert!(!ei["id"].as_str().unwrap().contains("lcb"), "{}", ei["id"]);
+    assert_ne!(ei["trials"], lcb["trials"]);
+    let config = std::fs::read_to_string(b.join("config.json")).unwrap();
+    assert!(config.contains("lower_confidence_bound"), "{config}");
+    for bad in ["--lcb=0", "--lcb=-1", "--lcb=inf"] {
+        let out = simulate(
+            tmp.path().join("x").to_str().unwrap(),
+            &[&rule[..], &[bad]].concat(),
+        );
+        fails_with(&out, "--lcb");
+    }
+}
+
 #[test]
 fn simulate_bad_inputs_are_clear_errors() {
     let tmp = tempfile::tempdir().unwrap();
