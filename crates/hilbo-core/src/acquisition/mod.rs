@@ -430,7 +430,7 @@ pub enum AcquisitionKind {
 }
 
 #[derive(Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 enum RawKind {
     ExpectedImprovement { xi: f64 },
     LogExpectedImprovement { xi: f64 },

@@ -101,6 +101,14 @@ fn the_model_section_reaches_the_optimiser_and_is_checked() {
             "[model]\nacquisition = { kind = \"lcb\", beta = 1.0 }\n",
             "lcb",
         ),
+        (
+            "[model]\nacquisition = { kind = \"lower_confidence_bound\", beta = 2.0, xi = 1.0 }\n",
+            "unknown field `xi`",
+        ),
+        (
+            "[model]\nacquisition = { kind = \"lower_confidence_bound\" }\n",
+            "missing field `beta`",
+        ),
         ("[model]\nkernal = \"se\"\n", "kernal"),
         ("[model]\nkernel = \"rbf\"\n", "rbf"),
         ("[model]\nmean = \"round\"\n", "round"),
