@@ -665,9 +665,10 @@ impl ExperimentConfig {
     }
 
     /// What a new session refuses besides [`ExperimentConfig::check`]:
-    /// a `[stopping] threshold` with the fixed window, which has none (the
-    /// default rule since engine protocol 5; a config written for the
-    /// Gittins default of before would otherwise run without its rule).
+    /// a `[stopping] threshold`, or `adaptive = true`, with the fixed window,
+    /// which has no threshold to adapt (the default rule since engine
+    /// protocol 5; a config written for the Gittins default of before would
+    /// otherwise run without its rule).
     /// Not part of `check`, so that a journal of an older session that
     /// named both still resumes and replays.
     ///
@@ -681,6 +682,13 @@ impl ExperimentConfig {
                 "stopping.threshold",
                 t,
                 "not set with rule = \"fixed\" (the default rule: the fixed window has no threshold); name rule = \"gittins\" or \"offset\" with it",
+            ));
+        }
+        if self.stopping.adaptive && self.stopping.rule == RuleKind::Fixed {
+            return Err(bad(
+                "stopping.adaptive",
+                true,
+                "false with rule = \"fixed\" (the default rule: the fixed window has no threshold to adapt); name rule = \"gittins\" or \"offset\" with it",
             ));
         }
         Ok(())

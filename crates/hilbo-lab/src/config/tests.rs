@@ -615,7 +615,7 @@ fn stopping_with_the_model_needs_a_rule_that_stops() {
 /// the way out, and accepts it with a rule that has one; `check` alone,
 /// which resumes and replays journals, still accepts both.
 #[test]
-fn a_new_session_refuses_a_threshold_without_a_rule_that_has_one() {
+fn a_new_session_refuses_a_threshold_or_adaptive_thresholds_without_a_rule() {
     let c = ExperimentConfig::from_toml("[stopping]\nthreshold = 0.2\n").unwrap();
     assert_eq!(c.stopping.rule, RuleKind::Fixed);
     let msg = c.check_new_session().unwrap_err().to_string();
@@ -631,4 +631,11 @@ fn a_new_session_refuses_a_threshold_without_a_rule_that_has_one() {
         assert!(c.check().is_ok(), "{rule}");
     }
     assert!(ExperimentConfig::default().check_new_session().is_ok());
+    let adaptive = ExperimentConfig::from_toml("[stopping]\nadaptive = true\n").unwrap();
+    let msg = adaptive.check_new_session().unwrap_err().to_string();
+    assert!(msg.starts_with("stopping.adaptive = true"), "{msg}");
+    assert!(adaptive.check().is_ok());
+    let gittins =
+        ExperimentConfig::from_toml("[stopping]\nrule = \"gittins\"\nadaptive = true\n").unwrap();
+    assert!(gittins.check_new_session().is_ok());
 }
