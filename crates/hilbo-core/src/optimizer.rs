@@ -51,7 +51,10 @@ use crate::kernel::KernelKind;
 use crate::linalg::JitterPolicy;
 use crate::prior::{HyperPriors, LengthscalePrior, Prior};
 use crate::space::{Space, SpaceError};
-use crate::transfer::{PopulationPrior, PriorMean, TransferError, residuals, weight_posterior};
+use crate::transfer::{
+    PopulationPrior, PriorMean, PriorWeighting, TransferError, ranking_weight, residuals,
+    weight_posterior,
+};
 
 /// Observed points (and half as many quasi-random points) that start the
 /// local searches of [`Optimizer::lowest_bound`].
@@ -692,6 +695,41 @@ impl Optimizer {
                 self.tilt = b.iter().map(|b| b.clamp(-c, c)).collect();
                 (m, w)
             };
+            let (m, w) = match &self.prior {
+                Some(prior) if prior.spec().settings.weighting == PriorWeighting::Ranking => {
+                    // The own model is the bowl (and the tilt) without the
+                    // prior; the prior's weight is scaled by how much better
+                    // it ranks the person's data, the rest solved again with
+                    // the prior's part fixed.
+                    let y_less: Vec<f64> = y
+                        .iter()
+                        .zip(&self.unit_x)
+                        .map(|(y, u)| y - tilt(u, &self.tilt))
+                        .collect();
+                    let bowl_column = [columns[columns.len() - 1]];
+                    let (m0, w0) = gls_weights(&gp, &y_less, &bowl_column)?;
+                    let own: Vec<f64> = self
+                        .bowl_at
+                        .iter()
+                        .zip(&self.unit_x)
+                        .map(|(q, u)| m0 + w0[0] * q + tilt(u, &self.tilt))
+                        .collect();
+                    let f = ranking_weight(&gp, &y, &own, &self.prior_at, self.ranking_seed())?;
+                    let s = w[0] * f;
+                    let y_fixed: Vec<f64> = y_less
+                        .iter()
+                        .zip(&self.prior_at)
+                        .map(|(y, p)| y - s * p)
+                        .collect();
+                    let (m, wb) = gls_weights(&gp, &y_fixed, &bowl_column)?;
+                    let c = TILT_BOUND * wb[0].max(0.0);
+                    for b in &mut self.tilt {
+                        *b = b.clamp(-c, c);
+                    }
+                    (m, vec![s, wb[0]])
+                }
+                _ => (m, w),
+            };
             if self.prior.is_some() {
                 self.weight = w[0];
             }
@@ -707,6 +745,19 @@ impl Optimizer {
             let gp = Gp::new(data, &h, JitterPolicy::default())?;
             let y: Vec<f64> = self.observations.iter().map(|o| o.mean).collect();
             let (m, s) = weight_posterior(&gp, &y, &self.prior_at, &prior.spec().settings)?;
+            let (m, s) = if prior.spec().settings.weighting == PriorWeighting::Ranking {
+                // The own model is the constant; the weight scaled by how
+                // much better the prior ranks the person's data, the
+                // constant solved again with the prior's part fixed.
+                let (m0, _) = gls_weights(&gp, &y, &[])?;
+                let own = vec![m0; y.len()];
+                let f = ranking_weight(&gp, &y, &own, &self.prior_at, self.ranking_seed())?;
+                let s = s * f;
+                let (m, _) = gls_weights(&gp, &residuals(&y, &self.prior_at, s), &[])?;
+                (m, s)
+            } else {
+                (m, s)
+            };
             self.weight = s;
             // At s = 0 the fitted constant is kept: it is the same value up
             // to the fit's tolerance, and the model is then exactly the
@@ -720,6 +771,14 @@ impl Optimizer {
         self.refits += 1;
         self.model = None;
         Ok(true)
+    }
+
+    /// The seed of a refit's [`ranking_weight`]: the optimiser's seed and
+    /// the number of observations, so a refit is a pure function of the
+    /// state.
+    fn ranking_seed(&self) -> u64 {
+        let n = self.observations.len() as u64;
+        self.config.params.seed ^ n.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15)
     }
 
     /// The posterior model on all data (refitting first if due).

@@ -151,8 +151,33 @@ pub struct PriorSettings {
     /// Where the residual GP's lengthscales are drawn towards (default
     /// [`PriorLengthscales::Own`]).
     pub lengthscales: PriorLengthscales,
+    /// How the weight is judged (default [`PriorWeighting::Posterior`]; not
+    /// written when it is the default, so states of before read back
+    /// unchanged).
+    #[serde(skip_serializing_if = "PriorWeighting::is_posterior")]
+    pub weighting: PriorWeighting,
     /// Seed of the pooled fit's starts.
     pub seed: u64,
+}
+
+/// How the prior's weight `s` is chosen at a refit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PriorWeighting {
+    /// The posterior mode under the weight prior (the default).
+    #[default]
+    Posterior,
+    /// The posterior mode times the probability that the prior ranks the
+    /// person's own evaluations better than the person's own model does
+    /// out of sample ([`ranking_weight`], after RGPE): a prior whose
+    /// valley the person's data contradict loses its weight.
+    Ranking,
+}
+
+impl PriorWeighting {
+    fn is_posterior(&self) -> bool {
+        *self == Self::Posterior
+    }
 }
 
 impl Default for PriorSettings {
@@ -161,6 +186,7 @@ impl Default for PriorSettings {
             weight_mean: 1.0,
             weight_sd: 0.5,
             lengthscales: PriorLengthscales::Own,
+            weighting: PriorWeighting::Posterior,
             seed: 0,
         }
     }
@@ -417,6 +443,98 @@ pub fn weight_posterior(
     };
     let m = (b1 - a12 * s) / a11;
     Ok((m, s))
+}
+
+/// Samples of the own model's leave-one-out predictions in
+/// [`ranking_weight`].
+pub const RANKING_SAMPLES: usize = 256;
+
+/// The probability that the population prior ranks the person's
+/// evaluations better than the person's own model does, the weight RGPE
+/// gives a base model (Feurer, Letham and Bakshy 2018).
+///
+/// The ranking loss of values `f` is the number of pairs `i < j` that `f`
+/// and the observations `y` order differently. The prior's values are
+/// `p`; the own model's are its leave-one-out predictions of each `y_i`
+/// from the others, `N(y_i - a_i / d_i, 1 / d_i)` with `a = K^-1 (y -
+/// own_mean)` and `d_i = [K^-1]_ii` (Rasmussen and Williams 2006, 5.12),
+/// under the covariance of `gp` (its inputs, noise and kernel; its
+/// observations are not used) and the own model's mean `own_mean` at the
+/// observed points. The result is the share of [`RANKING_SAMPLES`] draws of
+/// those predictions (ChaCha8 seeded by `seed`) whose loss exceeds the
+/// prior's, ties counted half; 1 with fewer than three observations (no
+/// pair to judge by).
+///
+/// # Errors
+/// [`GpError::DimensionMismatch`] when `y`, `own_mean` or `p` do not have
+/// one entry per training point of `gp`, or a solve error.
+pub fn ranking_weight(
+    gp: &Gp,
+    y: &[f64],
+    own_mean: &[f64],
+    p: &[f64],
+    seed: u64,
+) -> Result<f64, GpError> {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let n = gp.len();
+    for (what, v) in [
+        ("observations", y),
+        ("own-model means", own_mean),
+        ("prior-mean values", p),
+    ] {
+        if v.len() != n {
+            return Err(GpError::DimensionMismatch {
+                what,
+                expected: n,
+                got: v.len(),
+            });
+        }
+    }
+    if n < 3 {
+        return Ok(1.0);
+    }
+    let mut a: Vec<f64> = y.iter().zip(own_mean).map(|(y, m)| y - m).collect();
+    gp.solve_in_place(&mut a)?;
+    let mut loo = Vec::with_capacity(n);
+    for i in 0..n {
+        let mut e = vec![0.0; n];
+        e[i] = 1.0;
+        gp.solve_in_place(&mut e)?;
+        let d = e[i];
+        if !(d.is_finite() && d > 0.0) {
+            return Ok(1.0);
+        }
+        loo.push((y[i] - a[i] / d, (1.0 / d).sqrt()));
+    }
+    let loss = |f: &[f64]| {
+        let mut k = 0usize;
+        for i in 0..n {
+            for j in i + 1..n {
+                if (f[i] < f[j]) != (y[i] < y[j]) {
+                    k += 1;
+                }
+            }
+        }
+        k
+    };
+    let prior_loss = loss(p);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut f = vec![0.0; n];
+    let mut wins = 0.0;
+    for _ in 0..RANKING_SAMPLES {
+        for (f, (mu, sd)) in f.iter_mut().zip(&loo) {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            *f = mu + sd * z;
+        }
+        let own = loss(&f);
+        if prior_loss < own {
+            wins += 1.0;
+        } else if prior_loss == own {
+            wins += 0.5;
+        }
+    }
+    Ok(wins / RANKING_SAMPLES as f64)
 }
 
 /// The model's residual observations `y_i - s p_i`.

@@ -1020,6 +1020,13 @@ fn check_prior(
             "fitted with prior.weight_mean and prior.weight_sd",
         ));
     }
+    if fitted.settings.weighting != p.weighting {
+        return Err(bad(
+            "prior.fitted",
+            "another prior.weighting",
+            "fitted with prior.weighting",
+        ));
+    }
     if fitted.settings.lengthscales != p.lengthscales {
         return Err(bad(
             "prior.fitted",

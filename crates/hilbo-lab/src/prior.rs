@@ -42,7 +42,9 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use hilbo_core::space::Space;
-use hilbo_core::transfer::{PopulationPrior, PriorLengthscales, PriorSettings, PriorSubject};
+use hilbo_core::transfer::{
+    PopulationPrior, PriorLengthscales, PriorSettings, PriorSubject, PriorWeighting,
+};
 
 use crate::config::{ConfigError, ExperimentConfig};
 use crate::engine::EvaluationRecord;
@@ -66,6 +68,13 @@ pub struct PriorSpec {
     /// prior centred, parameter by parameter, on the pooled model's
     /// lengthscales; [`PriorLengthscales`]).
     pub lengthscales: PriorLengthscales,
+    /// How the weight is judged at every refit: `posterior` (its posterior
+    /// mode, the default) or `ranking` (that mode times the probability
+    /// that the prior ranks the person's own evaluations better than the
+    /// person's own model does out of sample, after RGPE;
+    /// [`PriorWeighting`]). Not written when `posterior`.
+    #[serde(skip_serializing_if = "is_posterior")]
+    pub weighting: PriorWeighting,
     /// The prior fitted from `from` when the session was created (written
     /// by [`PriorSpec::load`]; kept in the journal's config).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -81,6 +90,7 @@ impl Default for PriorSpec {
             weight_sd: d.weight_sd,
             guided: 0,
             lengthscales: d.lengthscales,
+            weighting: d.weighting,
             fitted: None,
         }
     }
@@ -167,6 +177,10 @@ pub fn guided_points(
 
 /// Mixed into the seed of the guided points' candidates, so they are not
 /// the exploration design's own Sobol points.
+fn is_posterior(w: &PriorWeighting) -> bool {
+    *w == PriorWeighting::Posterior
+}
+
 const GUIDED_SEED_MIX: u64 = 0x4755_4944_4544_0001;
 
 impl PriorSpec {
@@ -180,6 +194,7 @@ impl PriorSpec {
             weight_mean: self.weight_mean,
             weight_sd: self.weight_sd,
             lengthscales: self.lengthscales,
+            weighting: self.weighting,
             seed,
         };
         s.check().map_err(|e| match e {

@@ -1,4 +1,5 @@
 use super::*;
+use crate::basis::MeanFunction;
 use crate::kernel::KernelKind;
 use crate::optimizer::{Optimizer, OptimizerParams, OptimizerState, propose_on_state};
 use crate::space::Space;
@@ -344,4 +345,103 @@ fn population_lengthscales_are_the_pooled_model_s() {
     assert_ne!(old, json);
     let back: PopulationPrior = serde_json::from_str(&old).unwrap();
     assert_eq!(back.settings.lengthscales, PriorLengthscales::Own);
+}
+
+/// The RGPE-style ranking weight: near 1 for a prior that orders the
+/// person's evaluations as the person's landscape does, near 0 for one that
+/// orders them the other way round, 1 without a pair to judge by, the same
+/// for the same seed; wrong lengths are refused.
+#[test]
+fn the_ranking_weight_judges_how_the_prior_orders_the_data() {
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let n = 14;
+    let x: Vec<Vec<f64>> = (0..n)
+        .map(|_| vec![rng.random::<f64>(), rng.random::<f64>()])
+        .collect();
+    let truth: Vec<f64> = x.iter().map(|u| person(0.0, 40.0, [0.3, 0.7], u)).collect();
+    let y: Vec<f64> = truth
+        .iter()
+        .map(|t| 350.0 + t + 0.5 * (rng.random::<f64>() - 0.5))
+        .collect();
+    let noise = vec![1.0; n];
+    // A kernel too smooth for the landscape: the own model's
+    // leave-one-out predictions are poor, as with few evaluations.
+    let h = Hyperparameters::new(KernelKind::Matern52, vec![2.0, 2.0], 100.0, 0.0, 0.0).unwrap();
+    let gp = Gp::new(
+        GpData::from_rows(&x, &y, &noise).unwrap(),
+        &h,
+        JitterPolicy::default(),
+    )
+    .unwrap();
+    let own = vec![y.iter().sum::<f64>() / n as f64; n];
+    let good = ranking_weight(&gp, &y, &own, &truth, 1).unwrap();
+    let inverted: Vec<f64> = truth.iter().map(|t| -t).collect();
+    let bad = ranking_weight(&gp, &y, &own, &inverted, 1).unwrap();
+    assert!(good > 0.9, "{good}");
+    assert!(bad < 0.05, "{bad}");
+    assert_eq!(ranking_weight(&gp, &y, &own, &truth, 1).unwrap(), good);
+    assert!((0.0..=1.0).contains(&good) && (0.0..=1.0).contains(&bad));
+    assert!(ranking_weight(&gp, &y[..3], &own, &truth, 1).is_err());
+    // Two observations have one pair, too few to judge a ranking by.
+    let two = Gp::new(
+        GpData::from_rows(&x[..2], &y[..2], &noise[..2]).unwrap(),
+        &h,
+        JitterPolicy::default(),
+    )
+    .unwrap();
+    assert_eq!(
+        ranking_weight(&two, &y[..2], &own[..2], &inverted[..2], 1).unwrap(),
+        1.0
+    );
+}
+
+/// With `weighting = ranking`, a prior that points away from the new
+/// person's optimum loses its weight faster than its posterior mode alone
+/// would, and a matching one keeps most of it; the weighting is part of the
+/// state.
+#[test]
+fn a_ranked_prior_loses_its_weight_when_it_misranks() {
+    let ranked =
+        |settings: PriorSettings| PopulationPrior::fit(&population(), 2, settings).unwrap();
+    let by_ranking = PriorSettings {
+        weighting: PriorWeighting::Ranking,
+        ..PriorSettings::default()
+    };
+    let elsewhere = |x: &[f64]| person(350.0, 45.0, [0.8, 0.2], x);
+    let alike = |x: &[f64]| person(350.0, 45.0, [0.31, 0.69], x);
+    for mean in [MeanFunction::Constant, MeanFunction::Bowl] {
+        let weight = |prior: PopulationPrior, f: &dyn Fn(&[f64]) -> f64| {
+            let config = OptimizerParams { mean, ..params() }.check().unwrap();
+            let mut opt = Optimizer::new(space(), config);
+            opt.set_prior(Some(prior)).unwrap();
+            for u in crate::design::sobol(12, 2, 5) {
+                opt.tell(&u, f(&u), 1.0).unwrap();
+            }
+            opt.ask().unwrap();
+            opt.prior_weight().unwrap()
+        };
+        let posterior_far = weight(ranked(PriorSettings::default()), &elsewhere);
+        let ranked_far = weight(ranked(by_ranking), &elsewhere);
+        assert!(
+            ranked_far < 0.5 * posterior_far,
+            "{mean:?}: {ranked_far} vs {posterior_far}"
+        );
+        let posterior_near = weight(ranked(PriorSettings::default()), &alike);
+        let ranked_near = weight(ranked(by_ranking), &alike);
+        assert!(
+            ranked_near > 0.5 * posterior_near,
+            "{mean:?}: {ranked_near} vs {posterior_near}"
+        );
+    }
+    let mut opt = optimizer(Some(ranked(by_ranking)));
+    for u in crate::design::sobol(12, 2, 5) {
+        opt.tell(&u, alike(&u), 1.0).unwrap();
+    }
+    let json = serde_json::to_string(&opt.state()).unwrap();
+    assert!(json.contains("\"weighting\":\"ranking\""), "{json}");
+    let mut again = Optimizer::from_state(serde_json::from_str(&json).unwrap()).unwrap();
+    assert_eq!(again.ask().unwrap(), opt.ask().unwrap());
+    // The default is not written, so states of before read back unchanged.
+    let plain = serde_json::to_string(&PriorSettings::default()).unwrap();
+    assert!(!plain.contains("weighting"), "{plain}");
 }

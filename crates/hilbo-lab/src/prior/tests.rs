@@ -159,6 +159,22 @@ fn bad_journals_and_fields_are_named() {
     c.prior = Some(other_ls);
     let e = c.check().unwrap_err().to_string();
     assert!(e.contains("prior.lengthscales"), "{e}");
+    // And one fitted for the posterior weight is refused for the ranking.
+    let mut ranked = spec.clone();
+    ranked.weighting = hilbo_core::transfer::PriorWeighting::Ranking;
+    let mut c = short(1);
+    c.prior = Some(ranked);
+    let e = c.check().unwrap_err().to_string();
+    assert!(e.contains("prior.weighting"), "{e}");
+    let e = ExperimentConfig::from_toml("[prior]\nweighting = \"rank\"\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("rank") && e.contains("ranking"), "{e}");
+    let toml = ExperimentConfig::from_toml("[prior]\nweighting = \"ranking\"\n").unwrap();
+    assert_eq!(
+        toml.prior.unwrap().settings(0).unwrap().weighting,
+        hilbo_core::transfer::PriorWeighting::Ranking
+    );
     let mut c = short(1);
     c.prior = Some(spec);
     c.clone().check().unwrap();

@@ -718,6 +718,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         p.settings.weight_mean = spec.weight_mean;
         p.settings.weight_sd = spec.weight_sd;
         p.settings.lengthscales = spec.lengthscales;
+        p.settings.weighting = spec.weighting;
         Some(p)
     };
     let done = std::sync::atomic::AtomicUsize::new(0);

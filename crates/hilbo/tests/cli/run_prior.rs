@@ -38,6 +38,28 @@ fn earlier_journals_inform_a_session_that_resumes_without_them() {
     // Same person, same seed: the prior changes the session.
     assert_ne!(with["best_setting"], plain["best_setting"]);
 
+    // The weight judged by its ranking: kept in the journal, and the
+    // session replays exactly.
+    std::fs::write(
+        d.join("exp.toml"),
+        small_experiment(6, 3.0, "[prior]\nweighting = \"ranking\""),
+    )
+    .unwrap();
+    let out = hilbo(
+        d,
+        &run_args("ranked.sqlite", &["--prior-from", "a.sqlite", "b.sqlite"]),
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let j = hilbo_lab::journal::Journal::open_read_only(d.join("ranked.sqlite")).unwrap();
+    let config: hilbo_lab::config::ExperimentConfig = j.config().unwrap();
+    drop(j);
+    assert_eq!(
+        config.prior.unwrap().fitted.unwrap().settings.weighting,
+        hilbo_core::transfer::PriorWeighting::Ranking
+    );
+    let replay = json(&hilbo(d, &["replay", "ranked.sqlite", "--json"]));
+    assert_eq!(replay["reproduced"], true, "{}", replay["first_mismatch"]);
+
     std::fs::remove_file(d.join("a.sqlite")).unwrap();
     std::fs::remove_file(d.join("b.sqlite")).unwrap();
     let again = hilbo(d, &resumed_run("new.sqlite"));
