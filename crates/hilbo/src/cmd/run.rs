@@ -347,6 +347,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if checked.mcmc() { "on" } else { "off" },
             plan.journal.display()
         );
+        if !plan.resume {
+            println!("hilbo run: {}", protocol_line(&checked));
+        }
         if let Some(p) = checked.prior() {
             let labels: Vec<&str> = p.sources.iter().map(|s| s.label.as_str()).collect();
             println!(
@@ -396,4 +399,43 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// How a new session proposes and measures, for the operator: the
+/// acquisition (or CMA-ES) and the measurement rule. (A resumed journal of
+/// an older engine protocol proposes as it was run, so this is printed for
+/// new sessions only.)
+fn protocol_line(checked: &hilbo_lab::config::CheckedExperiment) -> String {
+    use hilbo_core::acquisition::AcquisitionKind;
+    use hilbo_core::stopping::RuleKind;
+    if checked.cmaes().is_some() {
+        return "proposals by CMA-ES, fixed measurement windows".into();
+    }
+    let acquisition = match checked.optimizer_params().acquisition {
+        AcquisitionKind::LowerConfidenceBound { beta } => {
+            format!("the lower confidence bound (mean - {beta} sd)")
+        }
+        AcquisitionKind::LogExpectedImprovement { xi } => {
+            format!("log expected improvement (xi {xi})")
+        }
+        AcquisitionKind::ExpectedImprovement { xi } => format!("expected improvement (xi {xi})"),
+        AcquisitionKind::ProbabilityOfImprovement { xi } => {
+            format!("probability of improvement (xi {xi})")
+        }
+    };
+    let rule = checked.rule();
+    let measuring = match (rule.kind(), rule.threshold()) {
+        (RuleKind::Fixed, _) | (_, None) => {
+            format!(
+                "every setting measured for {} breaths",
+                checked.max_breaths()
+            )
+        }
+        (kind, Some(t)) => format!(
+            "settings measured up to {} breaths, stopped early by the {} rule (threshold {t})",
+            checked.max_breaths(),
+            kind.name()
+        ),
+    };
+    format!("proposals by {acquisition}; {measuring}")
 }

@@ -91,6 +91,12 @@ fn progress_lines_and_bad_config() {
     // The default rule is the fixed window, which stops nothing early
     // (the budget's cut of the last evaluation is not a stop).
     assert!(text.contains("the fixed window stops none early"), "{text}");
+    assert!(
+        text.contains(
+            "proposals by the lower confidence bound (mean - 2 sd); every setting measured for 12 breaths"
+        ),
+        "{text}"
+    );
     assert!(!text.contains("saved by stopping"), "{text}");
     std::fs::write(
         dir.path().join("gittins.toml"),
@@ -119,6 +125,10 @@ fn progress_lines_and_bad_config() {
     );
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("saved by stopping"), "{text}");
+    assert!(
+        text.contains("stopped early by the gittins rule (threshold 0.35)"),
+        "{text}"
+    );
     std::fs::write(dir.path().join("bad.toml"), "max_breaths = 1\n").unwrap();
     let out = hilbo(
         dir.path(),
