@@ -175,7 +175,9 @@ pub enum PriorWeighting {
 }
 
 impl PriorWeighting {
-    fn is_posterior(&self) -> bool {
+    /// Whether this is the default, [`PriorWeighting::Posterior`] (which
+    /// serialisations leave out).
+    pub fn is_posterior(&self) -> bool {
         *self == Self::Posterior
     }
 }

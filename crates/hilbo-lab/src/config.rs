@@ -442,7 +442,7 @@ pub fn default_acquisition(config: &ExperimentConfig, protocol: u32) -> Acquisit
 /// `beta` of the default acquisition, the lower confidence bound
 /// `mu - beta sigma` ([`default_acquisition`]): chosen among 0.5-7 on the
 /// tuning half of the population study, as the one value ahead of log-EI at
-/// 8, 16 and 40 minutes with either the Gittins rule or the fixed window.
+/// 8, 16 and 40 minutes under both the Gittins rule and the fixed window.
 pub const DEFAULT_LCB_BETA: f64 = 2.0;
 
 /// The experiment, as written in TOML (every field optional).
@@ -673,7 +673,8 @@ impl ExperimentConfig {
     /// named both still resumes and replays.
     ///
     /// # Errors
-    /// [`ConfigError::Field`] naming `stopping.threshold`.
+    /// [`ConfigError::Field`] naming `stopping.threshold` or
+    /// `stopping.adaptive`.
     pub fn check_new_session(&self) -> Result<(), ConfigError> {
         if let Some(t) = self.stopping.threshold
             && self.stopping.rule == RuleKind::Fixed

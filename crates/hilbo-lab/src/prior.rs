@@ -73,7 +73,7 @@ pub struct PriorSpec {
     /// that the prior ranks the person's own evaluations better than the
     /// person's own model does out of sample, after RGPE;
     /// [`PriorWeighting`]). Not written when `posterior`.
-    #[serde(skip_serializing_if = "is_posterior")]
+    #[serde(skip_serializing_if = "PriorWeighting::is_posterior")]
     pub weighting: PriorWeighting,
     /// The prior fitted from `from` when the session was created (written
     /// by [`PriorSpec::load`]; kept in the journal's config).
@@ -177,10 +177,6 @@ pub fn guided_points(
 
 /// Mixed into the seed of the guided points' candidates, so they are not
 /// the exploration design's own Sobol points.
-fn is_posterior(w: &PriorWeighting) -> bool {
-    *w == PriorWeighting::Posterior
-}
-
 const GUIDED_SEED_MIX: u64 = 0x4755_4944_4544_0001;
 
 impl PriorSpec {
